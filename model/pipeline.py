@@ -6,7 +6,7 @@ Paper §3.4, one batched function for the CLI and the service:
     masked transformer: all-[MASK] (B, N) → `steps` rounds of CFG logits → sample → keep the confident
     residual transformer: layers 1..Q−1, one CFG pass each                        → indices (B, N, Q)
     SR-VAE decoder with each request's own skeleton features → (B, 4N, 22, 21) normalised features
-    denormalise → joint positions (RIC) → MRO with the skeleton's bone lengths → crop to the exact frames
+    denormalise → joint positions (RIC) → MRO with the skeleton's bone lengths → foot locking → crop
 
 CFG is one forward over [conditional; unconditional] rows. Every random draw of request i comes from its
 own `torch.Generator` (seeded by the request), with shapes that depend on that request only, so a request
@@ -32,6 +32,7 @@ import torch
 
 from .bundle import Bundle, load_bundle
 from .features import positions_from_features, skeleton_features
+from .foot_contact import lock_feet
 from .mask_transformer import cosine_schedule
 from .mro import motion_restoration
 from .skeleton import NUM_JOINTS, Skeleton
@@ -427,11 +428,12 @@ class Pipeline:
                 batch.features[k] = out[g, : batch.frames[k]]
 
     def _mro_stage(self, batch: _Batch) -> None:
-        """Joint positions from the features, then MRO to the exact bone lengths: one vectorised call over the
-        batch padded in time (both steps are causal in time, so the padding never reaches real frames)."""
+        """Joint positions from the features, MRO to the exact bone lengths, then foot locking (a horizontal
+        shift per frame, so lengths stay exact): vectorised over the batch padded in time (every step is
+        causal in time and padded frames have no contacts, so the padding never reaches real frames)."""
         longest = max(batch.frames)
         padded = torch.zeros((len(batch), longest) + batch.features[0].shape[1:], device=self.device)
         for k, f in enumerate(batch.features):
             padded[k, : f.shape[0]] = f
-        positions = motion_restoration(positions_from_features(padded), batch.bone_lengths)
+        positions = lock_feet(motion_restoration(positions_from_features(padded), batch.bone_lengths), padded)
         batch.positions = [positions[k, :f] for k, f in enumerate(batch.frames)]

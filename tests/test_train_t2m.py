@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import load_file
 
 from omniskel.model.bundle import CONFIG_DIR, load_bundle
 from omniskel.model.features import Normalizer
@@ -51,13 +52,23 @@ def test_training_resumes_exactly(tokens, tmp_path, kind):
     straight = train_t2m(kind, TINY, tok, tmp_path / "a", HASH, max_steps=6)
     train_t2m(kind, TINY, tok, tmp_path / "b", HASH, max_steps=3)
     resumed = train_t2m(kind, TINY, tok, tmp_path / "b", HASH, resume=True, max_steps=6)
-    from safetensors.torch import load_file
-
     a, b = load_file(str(straight / "model.safetensors")), load_file(str(resumed / "model.safetensors"))
     for key in a:
         torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
     rows = [json.loads(line) for line in (tmp_path / "a" / "metrics.jsonl").read_text().splitlines()]
     assert any(r["split"] == "val" and np.isfinite(r["loss"]) for r in rows)
+
+
+def test_init_from_warm_starts_a_new_run(tokens, tmp_path):
+    """--init-from: the new run starts at the given weights (a fresh optimiser, step 1 after one step)."""
+    _, tok = tokens
+    first = train_t2m("mask", TINY, tok, tmp_path / "first", HASH, max_steps=20)
+    warm = train_t2m("mask", TINY, tok, tmp_path / "warm", HASH, max_steps=1, init_from=first)
+    cold = train_t2m("mask", TINY, tok, tmp_path / "cold", HASH, max_steps=1)
+    a, w, c = (load_file(str(d / "model.safetensors")) for d in (first, warm, cold))
+    distance = lambda x: sum(float((x[k] - a[k]).abs().sum()) for k in a)  # noqa: E731
+    assert 0 < distance(w) < 0.25 * distance(c)  # cold: the same seed, one step from the initial weights
+    assert torch.load(warm / "trainer_state.pt", weights_only=True)["step"] == 1
 
 
 def test_bundle_from_trained_parts_generates(tokens, tmp_path):

@@ -84,6 +84,22 @@ def test_resume_after_a_save_killed_between_its_renames(tiny_dataset, tmp_path, 
     assert not (tmp_path / f"checkpoint.{left_behind}").exists()
 
 
+def test_init_from_starts_a_new_run_from_trained_weights(tiny_dataset, tmp_path):
+    """--init-from: a new run starts at the given weights and normaliser with a fresh optimiser; after one
+    step its weights are still far closer to the given ones than to a fresh model's."""
+    first = train_vae(TINY, tiny_dataset, tmp_path / "first", max_steps=4)
+    warm = train_vae(TINY, tiny_dataset, tmp_path / "warm", max_steps=1, init_from=first)
+    a, b = load_file(str(first / "model.safetensors")), load_file(str(warm / "model.safetensors"))
+    fresh = SRVAE(SRVAEConfig.from_yaml(TINY)).state_dict()
+    key = "decoder.out.weight"
+    assert (b[key] - a[key]).abs().max() < 0.1 * (fresh[key] - a[key]).abs().max()
+    assert not torch.equal(a[key], b[key])
+    assert torch.equal(load_file(str(first / "normalizer.safetensors"))["std"],
+                       load_file(str(warm / "normalizer.safetensors"))["std"])  # fmt: skip
+    state = torch.load(warm / "trainer_state.pt", weights_only=True)
+    assert state["step"] == 1 and all(float(s["step"]) == 1 for s in state["optimizer"]["state"].values())
+
+
 def test_resume_without_checkpoint_is_a_clear_error(tiny_dataset, tmp_path):
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         train_vae(TINY, tiny_dataset, tmp_path / "nothing", resume=True)

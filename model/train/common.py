@@ -277,6 +277,19 @@ def load_checkpoint(
     return int(state["step"])
 
 
+def warm_start(model: nn.Module, weights: str | Path, rt: Runtime) -> None:
+    """Start a new run from trained weights (`--init-from`: a checkpoint directory, or a .safetensors file
+    such as a bundle's): the optimiser and schedule start fresh, so this continues training with a new
+    budget, unlike `--resume`, which continues one run exactly. The architecture must match."""
+    weights = Path(weights)
+    if weights.is_dir():
+        weights = weights / "model.safetensors"
+    state = load_file(str(weights), device=str(rt.device))
+    model.load_state_dict({k: v.to(model.state_dict()[k].dtype) for k, v in state.items()})
+    if rt.is_main:
+        print(f"init-from: weights of {weights}")
+
+
 # ---- logging ----
 
 

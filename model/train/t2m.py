@@ -40,6 +40,7 @@ from .common import (
     save_checkpoint,
     seed_everything,
     shutdown,
+    warm_start,
     wrap_ddp,
 )
 
@@ -119,9 +120,11 @@ def evaluate(loss: _Loss, data: TokenData, encoder: CachedTextEncoder, batches: 
 
 def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_dir: str | Path,
               text_encoder: dict[str, Any] | None = None, resume: bool = False,
-              max_steps: int | None = None) -> Path:  # fmt: skip
+              max_steps: int | None = None, init_from: str | Path | None = None) -> Path:  # fmt: skip
     """Train the masked transformer (`mask`), residual transformer (`res`) or length estimator (`length`)
-    on a token directory; returns the checkpoint directory. Under torchrun every rank calls this."""
+    on a token directory; returns the checkpoint directory. `init_from`: trained weights of the same
+    network (a checkpoint directory or a bundle's .safetensors) to start a new run from. Under torchrun
+    every rank calls this."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {', '.join(KINDS)}")
     config = T2MConfig.from_yaml(config_path)
@@ -144,6 +147,8 @@ def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_di
         encoder = _text_encoder(text_encoder, tokens_dir, train_data.all_captions() + test_data.all_captions())
         nets = dict(zip(KINDS, build_token_models(config, vae_config, encoder.dim)))
         model = nets[kind].to(rt.device)
+        if init_from is not None and not resume:
+            warm_start(model, init_from, rt)
         loss_fn = _Loss(model, kind)
         optimizer = make_optimizer(model, cfg)
         scheduler = make_scheduler(optimizer, cfg)
@@ -282,11 +287,14 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
                         help='JSON reference, e.g. \'{"kind": "clip", "path": "/models/clip"}\' (default: MiniLM)')  # fmt: skip
     parser.add_argument("--resume", action="store_true", help="continue exactly from <out>/checkpoint")
     parser.add_argument("--max-steps", type=int, default=None, help="override the config's train.max_steps")
+    parser.add_argument("--init-from", default=None,
+                        help="start a new run from trained weights (checkpoint/ or a bundle's .safetensors)")  # fmt: skip
 
 
 def run_train(kind: str, args: argparse.Namespace) -> int:
     reference = json.loads(args.text_encoder) if args.text_encoder else None
-    path = train_t2m(kind, args.config, args.tokens, args.out, reference, resume=args.resume, max_steps=args.max_steps)
+    path = train_t2m(kind, args.config, args.tokens, args.out, reference, resume=args.resume, max_steps=args.max_steps,
+                     init_from=args.init_from)  # fmt: skip
     print(f"checkpoint: {path}")
     return 0
 

@@ -41,6 +41,7 @@ from .common import (
     save_checkpoint,
     seed_everything,
     shutdown,
+    warm_start,
     wrap_ddp,
 )
 
@@ -143,10 +144,11 @@ def evaluate(model: SRVAE, normalizer: Normalizer, ds: SkeleMotion, n_batches: i
 
 
 def train_vae(config_path: str | Path, data_dir: str | Path, out_dir: str | Path, resume: bool = False,
-              max_steps: int | None = None) -> Path:  # fmt: skip
+              max_steps: int | None = None, init_from: str | Path | None = None) -> Path:  # fmt: skip
     """Train an SR-VAE; returns the checkpoint directory (loadable with `SRVAE.from_pretrained`).
 
-    Under torchrun every rank calls this; the batch size of the config is split over the ranks."""
+    `init_from`: an SR-VAE directory (checkpoint/ or a bundle's vae/) whose weights and normaliser a new
+    run starts from. Under torchrun every rank calls this; the batch size of the config is split over the ranks."""
     model_cfg, cfg = SRVAEConfig.from_yaml(config_path), TrainConfig.from_yaml(config_path)
     if max_steps is not None:
         cfg.max_steps = max_steps
@@ -162,12 +164,13 @@ def train_vae(config_path: str | Path, data_dir: str | Path, out_dir: str | Path
         data_rng = seed_everything(cfg.seed, rt.rank)
         train_ds = SkeleMotion(data_dir, "train")
         test_ds = SkeleMotion(data_dir, "test") if rt.is_main else None
-        normalizer = (
-            load_normalizer(checkpoint)
-            if resume
-            else fit_normalizer(train_ds, cfg.normalizer_windows, cfg.window, cfg.seed)
-        )
+        if resume or init_from is not None:
+            normalizer = load_normalizer(checkpoint if resume else Path(init_from))
+        else:
+            normalizer = fit_normalizer(train_ds, cfg.normalizer_windows, cfg.window, cfg.seed)
         model = SRVAE(model_cfg).to(rt.device)
+        if init_from is not None and not resume:
+            warm_start(model, init_from, rt)
         optimizer = make_optimizer(model, cfg)
         scheduler = make_scheduler(optimizer, cfg)
         step = load_checkpoint(checkpoint, rt, model, optimizer, scheduler, data_rng) if resume else 0
@@ -250,13 +253,16 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="run directory: checkpoint/, tensorboard/, metrics.jsonl")
     parser.add_argument("--resume", action="store_true", help="continue exactly from <out>/checkpoint")
     parser.add_argument("--max-steps", type=int, default=None, help="override the config's train.max_steps")
+    parser.add_argument("--init-from", default=None,
+                        help="start a new run from a trained SR-VAE directory (checkpoint/ or <bundle>/vae)")  # fmt: skip
     parser.add_argument("--threads", type=int, default=None, help="CPU threads per process (default: torch's)")
 
 
 def run_train(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
-    path = train_vae(args.config, args.data, args.out, resume=args.resume, max_steps=args.max_steps)
+    path = train_vae(args.config, args.data, args.out, resume=args.resume, max_steps=args.max_steps,
+                     init_from=args.init_from)  # fmt: skip
     print(f"checkpoint: {path}")
     return 0
 

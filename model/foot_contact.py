@@ -1,0 +1,43 @@
+"""Foot locking: remove the horizontal foot sliding that the decoder's root trajectory leaves, after MRO.
+
+The SR-VAE predicts the root velocity and, separately, a contact label for each foot joint (feature channel
+20 on ankles and toes, 1 = the joint is planted during the step t → t+1). Where the two disagree, a planted
+foot slides. Foot locking trusts the contact label: in every step where a foot is planted, the whole body
+is shifted horizontally by the opposite of that foot's horizontal displacement, so the foot stays put; the
+shifts accumulate along the clip. If several feet are planted, the one that moved least is held (the others
+follow as well as the pose allows); in flight steps nothing changes.
+
+Only a per-frame translation in the floor plane is added, so pose, bone lengths (MRO's guarantee) and height
+are untouched. A contact label on a foot higher than `max_height` is ignored: a planted foot is on the floor.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .features import CONTACT
+from .skeleton import FOOT_JOINTS
+
+CONTACT_PROBABILITY = 0.5  # the decoded contact channel is a probability-like value in [0, 1]
+MAX_PLANTED_HEIGHT_M = 0.15  # a foot joint above this height is never treated as planted
+
+
+def lock_feet(
+    positions: torch.Tensor, features: torch.Tensor, max_height: float = MAX_PLANTED_HEIGHT_M
+) -> torch.Tensor:
+    """positions (..., T, 22, 3) metres (y up, floor at 0), features (..., T, 22, 21) denormalised decoder
+    features of the same frames → positions with the planted feet held in place (same shape)."""
+    feet = positions[..., list(FOOT_JOINTS), :]  # (..., T, F, 3)
+    contact = features[..., list(FOOT_JOINTS), CONTACT.start] > CONTACT_PROBABILITY  # (..., T, F)
+    low = feet[..., 1] < max_height
+    planted = contact[..., :-1, :] & low[..., :-1, :] & low[..., 1:, :]  # (..., T−1, F): during step t → t+1
+    step = feet[..., 1:, :, :] - feet[..., :-1, :, :]  # (..., T−1, F, 3)
+    slide = step[..., [0, 2]]  # (..., T−1, F, 2) horizontal
+    speed = slide.norm(dim=-1).masked_fill(~planted, float("inf"))
+    held = speed.argmin(dim=-1, keepdim=True)  # (..., T−1, 1): the planted foot that moved least
+    correction = torch.gather(slide, -2, held[..., None].expand(*held.shape, 2)).squeeze(-2)  # (..., T−1, 2)
+    correction = correction * planted.any(dim=-1, keepdim=True).to(correction)
+    offset = -torch.cumsum(correction, dim=-2)  # (..., T−1, 2): shift of frames 1..T−1
+    shift = torch.zeros_like(positions[..., :, 0, :])  # (..., T, 3)
+    shift[..., 1:, 0], shift[..., 1:, 2] = offset[..., 0], offset[..., 1]
+    return positions + shift[..., None, :]

@@ -1,0 +1,59 @@
+"""Foot locking (model/foot_contact.py): planted feet stay put, nothing else about the pose changes."""
+
+import torch
+
+from omniskel.model.features import CONTACT
+from omniskel.model.foot_contact import lock_feet
+from omniskel.model.kinematics import bone_vectors
+from omniskel.model.skeleton import FOOT_JOINTS
+
+LEFT_ANKLE, LEFT_FOOT = FOOT_JOINTS[0], FOOT_JOINTS[1]
+
+
+def sliding_clip(frames: int = 12) -> tuple[torch.Tensor, torch.Tensor]:
+    """A rigid random pose standing on the floor, gliding +x at 3 cm per frame; contact features all 0."""
+    torch.manual_seed(0)
+    pose = torch.randn(22, 3) * 0.3
+    pose[:, 1] = pose[:, 1] - pose[:, 1].min() + 0.02  # lowest joint 2 cm above the floor
+    pose[list(FOOT_JOINTS), 1] = 0.03  # feet on the floor
+    glide = torch.zeros(frames, 1, 3)
+    glide[:, 0, 0] = 0.03 * torch.arange(frames)
+    return pose + glide, torch.zeros(frames, 22, 21)
+
+
+def test_planted_foot_is_held_and_pose_is_kept():
+    positions, features = sliding_clip()
+    features[:, LEFT_ANKLE, CONTACT] = 1.0
+    locked = lock_feet(positions, features)
+    ankle = locked[:, LEFT_ANKLE, [0, 2]]
+    assert torch.allclose(ankle, ankle[:1].expand_as(ankle), atol=1e-6)
+    assert torch.allclose(bone_vectors(locked), bone_vectors(positions), atol=1e-6)  # same pose and lengths
+    assert torch.equal(locked[..., 1], positions[..., 1])  # heights untouched
+
+
+def test_no_contact_or_lifted_foot_changes_nothing():
+    positions, features = sliding_clip()
+    assert torch.equal(lock_feet(positions, features), positions)
+    features[:, LEFT_ANKLE, CONTACT] = 1.0
+    lifted = positions.clone()
+    lifted[..., 1] += 0.5  # a contact label on a foot in the air is ignored
+    assert torch.equal(lock_feet(lifted, features), lifted)
+
+
+def test_contact_only_in_later_frames_leaves_earlier_frames():
+    positions, features = sliding_clip()
+    features[6:, LEFT_FOOT, CONTACT] = 1.0
+    locked = lock_feet(positions, features)
+    assert torch.equal(locked[:7], positions[:7])  # the first locked step is 6 → 7
+    foot = locked[6:, LEFT_FOOT, [0, 2]]
+    assert torch.allclose(foot, foot[:1].expand_as(foot), atol=1e-6)
+
+
+def test_batched_equals_single():
+    positions, features = sliding_clip()
+    features[::2, LEFT_ANKLE, CONTACT] = 1.0
+    batch = torch.stack((positions, positions.flip(0)))
+    feats = torch.stack((features, features.flip(0)))
+    out = lock_feet(batch, feats)
+    assert torch.allclose(out[0], lock_feet(positions, features))
+    assert torch.allclose(out[1], lock_feet(positions.flip(0), features.flip(0)))
