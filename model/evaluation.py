@@ -506,9 +506,11 @@ def _t2m_repeat(generate: Generator, judge: Judge, ds: SkeleMotion, train_emb: t
 
 def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str | Path, split: str = "test",
              quick: bool = False, protocol: Protocol | None = None, paraphrases: str | Path | None = PARAPHRASES,
-             seed: int = 0, generator: Generator | None = None, threads: int | None = None) -> dict[str, Any]:  # fmt: skip
+             seed: int = 0, generator: Generator | None = None, threads: int | None = None,
+             foot_lock: bool = True) -> dict[str, Any]:  # fmt: skip
     """Table 2 analogue on `split` (module docstring), plus the text-control check when `paraphrases` is given.
-    `generator` replaces the bundle's pipeline (tests use an oracle that returns the real motions)."""
+    `generator` replaces the bundle's pipeline (tests use an oracle that returns the real motions);
+    `foot_lock` False measures the bundle without foot locking after MRO."""
     started = time.perf_counter()
     judge = Judge(evaluator_dir)
     ds = SkeleMotion(data_dir, split)
@@ -517,7 +519,7 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
     if generator is None:
         from .pipeline import Pipeline
 
-        pipeline = Pipeline.from_bundle(bundle, threads=threads)
+        pipeline = Pipeline.from_bundle(bundle, threads=threads, foot_lock=foot_lock)
         generator, model_id, max_frames = pipeline_generator(pipeline), pipeline.model_id, pipeline.max_frames
     train_emb = _train_embeddings(judge, data_dir)
     settings = {}
@@ -530,13 +532,14 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
                 per_repeat[row].append(values)
         settings[setting] = {
             f"real {split} (reference, FID vs train)": _summarise(per_repeat["real"]),
-            f"OmniSkel ({model_id})": _summarise(per_repeat["generated"]),
+            f"OmniSkel ({model_id}{'' if foot_lock else ', no foot lock'})": _summarise(per_repeat["generated"]),
         }
     report: dict[str, Any] = {
         "kind": "t2m",
         "split": split,
         "motions": len(ds),
         "model_id": model_id,
+        "foot_lock": foot_lock,
         "evaluator": judge.describe(),
         "protocol": asdict(protocol),
         "settings": settings,
@@ -725,6 +728,7 @@ def add_t2m_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bundle", default=None, help="model bundle (default: models/default)")
     _common_arguments(parser)
     parser.add_argument("--mm-samples", type=int, default=None, help="override generations per multimodality text")
+    parser.add_argument("--no-foot-lock", action="store_true", help="generate without foot locking after MRO")
 
 
 def add_vae_arguments(parser: argparse.ArgumentParser) -> None:
@@ -756,7 +760,8 @@ def run_t2m(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     for i, split in enumerate(args.split):
         report = eval_t2m(args.bundle or DEFAULT_BUNDLE, args.evaluator, args.data, split, protocol=_protocol(args),
-                          paraphrases=args.paraphrases if i == 0 else None, seed=args.seed, threads=args.threads)  # fmt: skip
+                          paraphrases=args.paraphrases if i == 0 else None, seed=args.seed, threads=args.threads,
+                          foot_lock=not args.no_foot_lock)  # fmt: skip
         _finish(report, args.out)
     return 0
 

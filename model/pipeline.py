@@ -263,10 +263,13 @@ class _Batch:
 
 
 class Pipeline:
-    """Loaded model bundle + the batched generation function. Build with `Pipeline.from_bundle`."""
+    """Loaded model bundle + the batched generation function. Build with `Pipeline.from_bundle`.
+    foot_lock False skips foot locking after MRO (for measuring what it does; see model/foot_contact.py)."""
 
-    def __init__(self, bundle: Bundle, device: str | torch.device | None = None, threads: int | None = None):
+    def __init__(self, bundle: Bundle, device: str | torch.device | None = None, threads: int | None = None,
+                 foot_lock: bool = True):  # fmt: skip
         self.device = pick_device(device)
+        self.foot_lock = foot_lock
         self.threads = configure_threads(threads) if self.device.type == "cpu" else torch.get_num_threads()
         self.bundle = bundle
         for module in (bundle.vae, bundle.mask, bundle.residual, bundle.length):
@@ -279,8 +282,9 @@ class Pipeline:
         self.autocast = self.device.type == "cuda" and torch.cuda.is_bf16_supported()
 
     @classmethod
-    def from_bundle(cls, path: str | Path, device: str | None = None, threads: int | None = None) -> Pipeline:
-        return cls(load_bundle(path, device=pick_device(device)), device=device, threads=threads)
+    def from_bundle(cls, path: str | Path, device: str | None = None, threads: int | None = None,
+                    foot_lock: bool = True) -> Pipeline:  # fmt: skip
+        return cls(load_bundle(path, device=pick_device(device)), device=device, threads=threads, foot_lock=foot_lock)
 
     def generate(
         self,
@@ -435,5 +439,7 @@ class Pipeline:
         padded = torch.zeros((len(batch), longest) + batch.features[0].shape[1:], device=self.device)
         for k, f in enumerate(batch.features):
             padded[k, : f.shape[0]] = f
-        positions = lock_feet(motion_restoration(positions_from_features(padded), batch.bone_lengths), padded)
+        positions = motion_restoration(positions_from_features(padded), batch.bone_lengths)
+        if self.foot_lock:
+            positions = lock_feet(positions, padded)
         batch.positions = [positions[k, :f] for k, f in enumerate(batch.frames)]
