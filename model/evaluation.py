@@ -507,10 +507,10 @@ def _t2m_repeat(generate: Generator, judge: Judge, ds: SkeleMotion, train_emb: t
 def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str | Path, split: str = "test",
              quick: bool = False, protocol: Protocol | None = None, paraphrases: str | Path | None = PARAPHRASES,
              seed: int = 0, generator: Generator | None = None, threads: int | None = None,
-             foot_lock: bool = True) -> dict[str, Any]:  # fmt: skip
+             foot_lock: bool = False) -> dict[str, Any]:  # fmt: skip
     """Table 2 analogue on `split` (module docstring), plus the text-control check when `paraphrases` is given.
     `generator` replaces the bundle's pipeline (tests use an oracle that returns the real motions);
-    `foot_lock` False measures the bundle without foot locking after MRO."""
+    `foot_lock` True measures the bundle with foot locking after MRO (model/foot_contact.py)."""
     started = time.perf_counter()
     judge = Judge(evaluator_dir)
     ds = SkeleMotion(data_dir, split)
@@ -532,7 +532,7 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
                 per_repeat[row].append(values)
         settings[setting] = {
             f"real {split} (reference, FID vs train)": _summarise(per_repeat["real"]),
-            f"OmniSkel ({model_id}{'' if foot_lock else ', no foot lock'})": _summarise(per_repeat["generated"]),
+            f"OmniSkel ({model_id}{', foot lock' if foot_lock else ''})": _summarise(per_repeat["generated"]),
         }
     report: dict[str, Any] = {
         "kind": "t2m",
@@ -728,7 +728,7 @@ def add_t2m_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bundle", default=None, help="model bundle (default: models/default)")
     _common_arguments(parser)
     parser.add_argument("--mm-samples", type=int, default=None, help="override generations per multimodality text")
-    parser.add_argument("--no-foot-lock", action="store_true", help="generate without foot locking after MRO")
+    parser.add_argument("--foot-lock", action="store_true", help="generate with foot locking after MRO")
 
 
 def add_vae_arguments(parser: argparse.ArgumentParser) -> None:
@@ -761,7 +761,7 @@ def run_t2m(args: argparse.Namespace) -> int:
     for i, split in enumerate(args.split):
         report = eval_t2m(args.bundle or DEFAULT_BUNDLE, args.evaluator, args.data, split, protocol=_protocol(args),
                           paraphrases=args.paraphrases if i == 0 else None, seed=args.seed, threads=args.threads,
-                          foot_lock=not args.no_foot_lock)  # fmt: skip
+                          foot_lock=args.foot_lock)  # fmt: skip
         _finish(report, args.out)
     return 0
 

@@ -6,7 +6,7 @@ Paper §3.4, one batched function for the CLI and the service:
     masked transformer: all-[MASK] (B, N) → `steps` rounds of CFG logits → sample → keep the confident
     residual transformer: layers 1..Q−1, one CFG pass each                        → indices (B, N, Q)
     SR-VAE decoder with each request's own skeleton features → (B, 4N, 22, 21) normalised features
-    denormalise → joint positions (RIC) → MRO with the skeleton's bone lengths → foot locking → crop
+    denormalise → joint positions (RIC) → MRO with the skeleton's bone lengths (→ foot locking) → crop
 
 CFG is one forward over [conditional; unconditional] rows. Every random draw of request i comes from its
 own `torch.Generator` (seeded by the request), with shapes that depend on that request only, so a request
@@ -264,10 +264,11 @@ class _Batch:
 
 class Pipeline:
     """Loaded model bundle + the batched generation function. Build with `Pipeline.from_bundle`.
-    foot_lock False skips foot locking after MRO (for measuring what it does; see model/foot_contact.py)."""
+    foot_lock True adds foot locking after MRO (model/foot_contact.py). It is off by default: on the bundled
+    model it cuts foot skating but also the travel of locomotion, and the evaluator's R-precision with it."""
 
     def __init__(self, bundle: Bundle, device: str | torch.device | None = None, threads: int | None = None,
-                 foot_lock: bool = True):  # fmt: skip
+                 foot_lock: bool = False):  # fmt: skip
         self.device = pick_device(device)
         self.foot_lock = foot_lock
         self.threads = configure_threads(threads) if self.device.type == "cpu" else torch.get_num_threads()
@@ -283,7 +284,7 @@ class Pipeline:
 
     @classmethod
     def from_bundle(cls, path: str | Path, device: str | None = None, threads: int | None = None,
-                    foot_lock: bool = True) -> Pipeline:  # fmt: skip
+                    foot_lock: bool = False) -> Pipeline:  # fmt: skip
         return cls(load_bundle(path, device=pick_device(device)), device=device, threads=threads, foot_lock=foot_lock)
 
     def generate(
