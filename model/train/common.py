@@ -284,8 +284,7 @@ def warm_start(model: nn.Module, weights: str | Path, rt: Runtime) -> None:
     weights = Path(weights)
     if weights.is_dir():
         weights = weights / "model.safetensors"
-    state = load_file(str(weights), device=str(rt.device))
-    model.load_state_dict({k: v.to(model.state_dict()[k].dtype) for k, v in state.items()})
+    model.load_state_dict(load_file(str(weights), device=str(rt.device)))  # copies cast to the model's dtypes
     if rt.is_main:
         print(f"init-from: weights of {weights}")
 
