@@ -32,7 +32,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from .config import dataclass_from_dict
-from .features import MOTION_DIM, SKELETON_DIM, Normalizer, applicable_mask, positions_from_features
+from .features import CONTACT, MOTION_DIM, SKELETON_DIM, Normalizer, applicable_mask, positions_from_features
 from .kgca import fusion_layer
 from .rvq import ResidualVQ
 
@@ -61,6 +61,7 @@ class SRVAEConfig:
     ema_decay: float = 0.99
     commit_beta: float = 0.02
     position_lambda: float = 2.0
+    velocity_lambda: float = 0.0  # not in the paper's Eq. (3): L1 on frame-to-frame joint displacements
     symmetric: bool = False
     motion_dim: int = MOTION_DIM
     skeleton_dim: int = SKELETON_DIM
@@ -263,7 +264,12 @@ class SRVAE(nn.Module):
 
 def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, config: SRVAEConfig,
                 joint_mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:  # fmt: skip
-    """Eq. (3): L1 on the applicable target features + β·commitment + λ·L1 on joint positions.
+    """Eq. (3): L1 on the applicable target features (squared error on contacts) + β·commitment + λ·L1 on joint
+    positions, plus λ_vel·L1 on their frame-to-frame displacements (a velocity term as MoMask's VQ-VAE has).
+
+    Why the velocity term: without it the recovered positions were right on average but their per-frame
+    displacements were nearly noise (L1 error 8.7 mm/frame against a true mean of 10.0 on the bundle of
+    2026-12-15), which is jitter and foot skating.
 
     target (B, T, J, 21) normalised. Positions are recovered differentiably from the denormalised features
     (root from joint 0's root channels, joints from RIC), in metres, for both prediction and target."""
@@ -271,14 +277,27 @@ def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, 
     if joint_mask is not None:
         mask = mask * joint_mask[:, None, :, None].to(target.dtype)  # (B, 1, J, 21)
     mask = mask.expand(target.shape)
-    features = ((out.features - target).abs() * mask).sum() / mask.sum()
+    error = out.features - target
+    # The binary contact channel takes a squared error: its minimiser is the contact probability, where L1's
+    # is the majority label (measured: an L1-trained decoder called every step "planted").
+    is_contact = torch.zeros(error.shape[-1], dtype=torch.bool, device=error.device)
+    is_contact[CONTACT] = True
+    per_entry = torch.where(is_contact, error.square(), error.abs())
+    features = (per_entry * mask).sum() / mask.sum()
     pred_pos = positions_from_features(normalizer.denormalize(out.features.float()))  # (B, T, J, 3)
     true_pos = positions_from_features(normalizer.denormalize(target.float()))
-    pos_err = (pred_pos - true_pos).abs()
-    if joint_mask is not None:
-        weight = joint_mask[:, None, :, None].to(pos_err.dtype).expand(pos_err.shape)
-        positions = (pos_err * weight).sum() / weight.sum()
-    else:
-        positions = pos_err.mean()
-    total = features + config.commit_beta * out.commit_loss + config.position_lambda * positions
-    return {"loss": total, "features": features, "commit": out.commit_loss, "positions": positions}
+    pos_err = pred_pos - true_pos  # (B, T, J, 3)
+    vel_err = pos_err[:, 1:] - pos_err[:, :-1]  # (B, T−1, J, 3) error of the per-frame displacements
+    positions, velocities = _joint_mean(pos_err.abs(), joint_mask), _joint_mean(vel_err.abs(), joint_mask)
+    total = (features + config.commit_beta * out.commit_loss + config.position_lambda * positions
+             + config.velocity_lambda * velocities)  # fmt: skip
+    return {"loss": total, "features": features, "commit": out.commit_loss, "positions": positions,
+            "velocities": velocities}  # fmt: skip
+
+
+def _joint_mean(values: torch.Tensor, joint_mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean of (B, T, J, 3) over the joints present (all of them without a mask)."""
+    if joint_mask is None:
+        return values.mean()
+    weight = joint_mask[:, None, :, None].to(values.dtype).expand(values.shape)
+    return (values * weight).sum() / weight.sum()

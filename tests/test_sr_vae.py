@@ -294,3 +294,25 @@ def test_loss_decreases_when_overfitting_one_batch(tiny_dataset):
     assert np.isfinite([h["loss"] for h in history]).all()
     assert history[-1]["loss"] < 0.6 * history[0]["loss"], (history[0], history[-1])
     assert history[-1]["positions"] < history[0]["positions"]
+
+
+def test_contact_loss_is_minimised_by_the_contact_probability():
+    """Where 70 % of the steps are planted, predicting 0.7 must cost less than predicting "always planted"
+    (an L1 term would prefer the majority label, which leaves foot locking nothing to work with)."""
+    from omniskel.model.features import CONTACT, MOTION_DIM, NUM_JOINTS, Normalizer
+    from omniskel.model.skeleton import FOOT_JOINTS
+    from omniskel.model.sr_vae import SRVAEOutput
+
+    identity = Normalizer(mean=torch.zeros(NUM_JOINTS, MOTION_DIM), std=torch.ones(NUM_JOINTS, MOTION_DIM))
+    target = torch.zeros(1, 10, NUM_JOINTS, MOTION_DIM)
+    target[:, :7, list(FOOT_JOINTS), CONTACT.start] = 1.0
+
+    def loss_when_predicting(value: float) -> float:
+        features = target.clone()
+        features[..., list(FOOT_JOINTS), CONTACT.start] = value
+        out = SRVAEOutput(features=features, commit_loss=torch.zeros(()), perplexity=torch.zeros(1),
+                          indices=torch.zeros(1, 2, 1, dtype=torch.long))  # fmt: skip
+        return float(sr_vae_loss(out, target, identity, tiny_config())["loss"])
+
+    assert loss_when_predicting(0.7) < loss_when_predicting(1.0)
+    assert loss_when_predicting(0.7) < loss_when_predicting(0.6)

@@ -105,6 +105,12 @@ def test_resume_without_checkpoint_is_a_clear_error(tiny_dataset, tmp_path):
         train_vae(TINY, tiny_dataset, tmp_path / "nothing", resume=True)
 
 
+def test_resume_and_init_from_together_is_a_clear_error(tiny_dataset, tmp_path):
+    """Silently preferring one of them would either discard a run or ignore the given weights."""
+    with pytest.raises(ValueError, match="pass only one"):
+        train_vae(TINY, tiny_dataset, tmp_path / "run", resume=True, init_from=tmp_path / "weights")
+
+
 def test_torchrun_two_cpu_ranks_hold_identical_weights(tiny_dataset, tmp_path):
     torchrun = Path(sys.executable).with_name("torchrun")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

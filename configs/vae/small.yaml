@@ -17,6 +17,7 @@ model:
   ema_decay: 0.99
   commit_beta: 0.02
   position_lambda: 2.0
+  velocity_lambda: 20.0  # not in the paper: see sr_vae_loss (per-frame displacement error was ~ the signal)
 train:
   batch_size: 32
   window: 64

@@ -12,6 +12,7 @@ model:
   num_codes: 32
   num_quantizers: 3
   quantizer_dropout: 0.2
+  velocity_lambda: 20.0
 train:
   batch_size: 8
   window: 16

@@ -277,6 +277,18 @@ def load_checkpoint(
     return int(state["step"])
 
 
+def run_checkpoint(out_dir: Path, resume: bool, init_from: str | Path | None) -> Path:
+    """The run's checkpoint directory (recovered, see above), after checking the way the run starts:
+    `--resume` needs a checkpoint there, and it cannot be combined with `--init-from` (a resumed run already
+    holds its weights; to restart an interrupted --init-from run, pass --resume alone)."""
+    if resume and init_from is not None:
+        raise ValueError("--resume continues the run in --out, --init-from starts a new one: pass only one")
+    checkpoint = recover_checkpoint(out_dir)
+    if resume and not (checkpoint / "trainer_state.pt").is_file():
+        raise FileNotFoundError(f"--resume: no checkpoint at {checkpoint}")
+    return checkpoint
+
+
 def warm_start(model: nn.Module, weights: str | Path, rt: Runtime) -> None:
     """Start a new run from trained weights (`--init-from`: a checkpoint directory, or a .safetensors file
     such as a bundle's): the optimiser and schedule start fresh, so this continues training with a new

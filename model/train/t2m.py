@@ -36,7 +36,7 @@ from .common import (
     load_normalizer,
     make_optimizer,
     make_scheduler,
-    recover_checkpoint,
+    run_checkpoint,
     save_checkpoint,
     seed_everything,
     shutdown,
@@ -132,9 +132,7 @@ def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_di
     if max_steps is not None:
         cfg.max_steps = max_steps
     tokens_dir, out_dir = Path(tokens_dir), Path(out_dir)
-    checkpoint = recover_checkpoint(out_dir)
-    if resume and not (checkpoint / "trainer_state.pt").is_file():
-        raise FileNotFoundError(f"--resume: no checkpoint at {checkpoint}")
+    checkpoint = run_checkpoint(out_dir, resume, init_from)
     card = json.loads((tokens_dir / "card.json").read_text())
     vae_config = SRVAEConfig.from_dict(card["vae_config"])
     rt = init_runtime()
@@ -147,7 +145,7 @@ def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_di
         encoder = _text_encoder(text_encoder, tokens_dir, train_data.all_captions() + test_data.all_captions())
         nets = dict(zip(KINDS, build_token_models(config, vae_config, encoder.dim)))
         model = nets[kind].to(rt.device)
-        if init_from is not None and not resume:
+        if init_from is not None:
             warm_start(model, init_from, rt)
         loss_fn = _Loss(model, kind)
         optimizer = make_optimizer(model, cfg)

@@ -37,7 +37,7 @@ from .common import (
     load_normalizer,
     make_optimizer,
     make_scheduler,
-    recover_checkpoint,
+    run_checkpoint,
     save_checkpoint,
     seed_everything,
     shutdown,
@@ -153,9 +153,7 @@ def train_vae(config_path: str | Path, data_dir: str | Path, out_dir: str | Path
     if max_steps is not None:
         cfg.max_steps = max_steps
     out_dir = Path(out_dir)
-    checkpoint = recover_checkpoint(out_dir)
-    if resume and not (checkpoint / "trainer_state.pt").is_file():
-        raise FileNotFoundError(f"--resume: no checkpoint at {checkpoint}")
+    checkpoint = run_checkpoint(out_dir, resume, init_from)
     rt = init_runtime()
     try:
         if cfg.batch_size % rt.world_size:
@@ -169,7 +167,7 @@ def train_vae(config_path: str | Path, data_dir: str | Path, out_dir: str | Path
         else:
             normalizer = fit_normalizer(train_ds, cfg.normalizer_windows, cfg.window, cfg.seed)
         model = SRVAE(model_cfg).to(rt.device)
-        if init_from is not None and not resume:
+        if init_from is not None:
             warm_start(model, init_from, rt)
         optimizer = make_optimizer(model, cfg)
         scheduler = make_scheduler(optimizer, cfg)
