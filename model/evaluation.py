@@ -37,7 +37,7 @@ import yaml
 
 from .bundle import CONFIG_DIR
 from .dataset.loader import PairBatch, SkeleMotion
-from .evaluator import evaluator_features
+from .evaluator import DEFAULT_EVALUATOR, evaluator_features
 from .features import (
     ROOT,
     ROT,
@@ -713,7 +713,8 @@ def write_report(report: dict[str, Any], out_dir: str | Path) -> tuple[Path, Pat
 
 
 def _common_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--evaluator", required=True, help="trained evaluator directory (omniskel train evaluator)")
+    parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
+                        help="trained evaluator directory (default: the committed models/evaluator)")  # fmt: skip
     parser.add_argument("--data", default="data/skelemotion", help="built dataset directory")
     parser.add_argument("--split", nargs="+", default=["test", "test1"], choices=["train", "test", "test1"])
     parser.add_argument("--out", required=True, help="directory for eval_<kind>_<split>.{md,json}")

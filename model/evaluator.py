@@ -14,6 +14,7 @@ vector. Extra heads classify the motion's action (content) and style, for the pa
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import torch
 import torch.nn as nn
@@ -23,6 +24,8 @@ from .features import motion_parts
 from .kinematics import repose
 from .skeleton import presets
 
+# The committed project evaluator (models/evaluator/MODEL_CARD.md): every table in the project is measured with it.
+DEFAULT_EVALUATOR = Path(__file__).resolve().parents[1] / "models" / "evaluator"
 EVAL_FEATURE_DIM = 4 + 21 * 3 + 22 * 3 + 4  # root, RIC (joints 1..21), velocities, contacts
 
 

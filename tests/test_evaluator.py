@@ -40,3 +40,29 @@ def test_train_and_load(tiny_dataset, tmp_path):
     x = torch.zeros(2, 40, EVAL_FEATURE_DIM)
     emb = model.encode_motion(x, torch.tensor([40, 20]))
     assert emb.shape == (2, model.cfg.embed) and np.allclose(emb.norm(dim=-1).detach().numpy(), 1, atol=1e-5)
+
+
+def test_the_committed_evaluator_recognises_real_motions_on_any_skeleton(tiny_dataset):
+    """models/evaluator, which every table is measured with: its action head names the action of every real
+    fixture clip on each of its skeletons, and the fixture caption closest to each clip describes its action."""
+    from omniskel.model.evaluation import Judge
+    from omniskel.model.evaluator import DEFAULT_EVALUATOR
+
+    judge = Judge(DEFAULT_EVALUATOR)
+    motions, labels, captions = [], [], []
+    for split in ("train", "test", "test1"):
+        ds = SkeleMotion(tiny_dataset, split)
+        for m, meta in enumerate(ds.motions):
+            for s in ds.sequences_of[m]:
+                positions, lengths = ds.sequence(int(s))
+                motions.append((torch.from_numpy(positions), torch.from_numpy(lengths)))
+                labels.append(meta["content"])
+                captions.append(meta["captions"][0])
+    predicted = judge.classify(motions)
+    accuracy = np.mean([p == t for p, t in zip(predicted, labels)])
+    assert accuracy >= 0.9, list(zip(predicted, labels))
+    action_of = dict(zip(captions, labels))
+    unique = sorted(action_of)
+    similarity = judge.embed(motions) @ judge.embed_texts(unique).T  # (N, unique captions)
+    best = [action_of[unique[int(i)]] for i in similarity.argmax(-1)]
+    assert np.mean([b == t for b, t in zip(best, labels)]) >= 0.75  # measured 0.85; its top-1 R-precision is 0.78
