@@ -31,7 +31,7 @@ from .length_estimator import LengthEstimator
 from .mask_transformer import MaskTransformer
 from .residual_transformer import ResidualTransformer
 from .skeleton import NUM_JOINTS
-from .sr_vae import SRVAE, SRVAEConfig
+from .sr_vae import SRVAE, SRVAEConfig, weights_state
 from .text_encoder import TextEncoder, build_text_encoder
 from .token_transformer import TokenTransformerConfig
 
@@ -150,14 +150,15 @@ def save_bundle(
     config: T2MConfig,
     card: str,
     extra: dict[str, Any] | None = None,
+    weights_dtype: torch.dtype = torch.float32,
 ) -> str:
-    """Write a bundle directory; returns its model id `<name>-<weights digest>`."""
+    """Write a bundle directory; returns its model id `<name>-<weights digest>`. `weights_dtype` float16
+    stores the networks at half size (the normaliser stays float32); they run in float32 after loading."""
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
-    vae.save_pretrained(path / "vae", normalizer)
+    vae.save_pretrained(path / "vae", normalizer, dtype=weights_dtype)
     for filename, module in zip(WEIGHT_FILES, (mask, residual, length)):
-        state = {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
-        save_file(state, str(path / f"{filename}.safetensors"))
+        save_file(weights_state(module, weights_dtype), str(path / f"{filename}.safetensors"))
     (path / "t2m.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
     files = [f"{f}.safetensors" for f in WEIGHT_FILES] + ["vae/model.safetensors", "vae/normalizer.safetensors"]
     model_id = f"{name}-{_digest(path, files)}"
@@ -168,6 +169,7 @@ def save_bundle(
         "fps": 20,
         "max_frames": min(4 * config.mask.max_tokens, 196),
         "files": files,
+        "weights_dtype": str(weights_dtype).removeprefix("torch."),
         **(extra or {}),
     }
     (path / "bundle.json").write_text(json.dumps(manifest, indent=2) + "\n")

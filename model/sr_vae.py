@@ -244,11 +244,12 @@ class SRVAE(nn.Module):
 
     # ---- persistence: safetensors weights + JSON config + normaliser stats ----
 
-    def save_pretrained(self, directory: str | Path, normalizer: Normalizer) -> None:
+    def save_pretrained(
+        self, directory: str | Path, normalizer: Normalizer, dtype: torch.dtype = torch.float32
+    ) -> None:
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        state = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
-        save_file(state, str(directory / "model.safetensors"))
+        save_file(weights_state(self, dtype), str(directory / "model.safetensors"))
         save_file(normalizer.state_dict(), str(directory / "normalizer.safetensors"))
         (directory / "config.json").write_text(json.dumps(self.config.to_dict(), indent=2) + "\n")
 
@@ -260,6 +261,15 @@ class SRVAE(nn.Module):
         model.load_state_dict(load_file(str(directory / "model.safetensors")))
         stats = load_file(str(directory / "normalizer.safetensors"))
         return model.to(device).eval(), Normalizer(mean=stats["mean"], std=stats["std"])
+
+
+def weights_state(module: nn.Module, dtype: torch.dtype = torch.float32) -> dict[str, torch.Tensor]:
+    """A module's tensors for a safetensors file, floating-point ones stored as `dtype` (float16 halves a
+    bundle; loading casts them back to the model's float32)."""
+    return {
+        k: (v.to(dtype) if v.is_floating_point() else v).detach().cpu().contiguous()
+        for k, v in module.state_dict().items()
+    }
 
 
 def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, config: SRVAEConfig,

@@ -9,7 +9,7 @@ import torch
 from safetensors.torch import load_file
 
 from omniskel.model.bundle import CONFIG_DIR, load_bundle
-from omniskel.model.features import Normalizer
+from omniskel.model.features import Normalizer, skeleton_features
 from omniskel.model.pipeline import GenerationRequest, GenerationResult, Pipeline
 from omniskel.model.skeleton import presets
 from omniskel.model.sr_vae import SRVAE, SRVAEConfig
@@ -84,3 +84,29 @@ def test_bundle_from_trained_parts_generates(tokens, tmp_path):
     assert isinstance(out[0], GenerationResult) and out[0].positions.shape[1:] == (22, 3)
     with pytest.raises(ValueError, match="holds a 'res' checkpoint"):
         build_bundle(root / "vae", runs["res"], runs["res"], runs["length"], tmp_path / "bad")
+
+
+def test_float16_bundle_is_half_the_size_and_generates_nearly_the_same_motion(tokens, tmp_path):
+    root, tok = tokens
+    runs = {k: train_t2m(k, TINY, tok, tmp_path / k, HASH, max_steps=2) for k in ("mask", "res", "length")}
+    parts = (root / "vae", runs["mask"], runs["res"], runs["length"])
+    build_bundle(*parts, tmp_path / "full", name="full")
+    build_bundle(*parts, tmp_path / "half", name="half", weights_dtype=torch.float16)
+    full, half = load_bundle(tmp_path / "full"), load_bundle(tmp_path / "half")
+    assert half.manifest["weights_dtype"] == "float16" and full.manifest["weights_dtype"] == "float32"
+    for f in full.manifest["files"]:
+        if f.endswith("model.safetensors") or not f.startswith("vae/"):
+            ratio = (tmp_path / "half" / f).stat().st_size / (tmp_path / "full" / f).stat().st_size
+            assert 0.45 < ratio < 0.6, (f, ratio)
+    for name in ("vae", "mask", "residual", "length"):  # stored half, run in float32: the rounded weights
+        a, b = getattr(full, name).state_dict(), getattr(half, name).state_dict()
+        for key, value in a.items():
+            expected = value.half().float() if value.is_floating_point() else value
+            assert b[key].dtype == value.dtype and torch.equal(b[key], expected), (name, key)
+    tokens = Pipeline(full).generate([GenerationRequest("a person walks", presets()["default"], 3.0, 5)])[0].tokens
+    ids, skeleton = (
+        torch.from_numpy(tokens)[None],
+        skeleton_features(torch.from_numpy(presets()["default"].bone_lengths)),
+    )
+    a, b = (bundle.vae.decode(ids, skeleton[None].float()) for bundle in (full, half))
+    assert (a - b).abs().max() < 0.01 * a.abs().max()  # the same tokens decode to nearly the same motion

@@ -210,7 +210,8 @@ def _last_val(run_dir: Path) -> dict[str, Any]:
 
 
 def build_bundle(vae_dir: str | Path, mask_dir: str | Path, res_dir: str | Path, length_dir: str | Path,
-                 out: str | Path, name: str = "omniskel", notes: str = "") -> str:  # fmt: skip
+                 out: str | Path, name: str = "omniskel", notes: str = "",
+                 weights_dtype: torch.dtype = torch.float32) -> str:  # fmt: skip
     """One bundle from a trained SR-VAE and the three token-model checkpoints; returns the model id."""
     vae, normalizer = SRVAE.from_pretrained(vae_dir)
     dirs = {"mask": Path(mask_dir), "res": Path(res_dir), "length": Path(length_dir)}
@@ -247,7 +248,7 @@ def build_bundle(vae_dir: str | Path, mask_dir: str | Path, res_dir: str | Path,
     )
     model_id = save_bundle(out, name=name, vae=vae, normalizer=normalizer, mask=mask, residual=residual,
                            length=length, text_encoder_reference=reference, config=config, card=card,
-                           extra={"trained": True, "training": runs})  # fmt: skip
+                           extra={"trained": True, "training": runs}, weights_dtype=weights_dtype)  # fmt: skip
     card_path = Path(out) / "MODEL_CARD.md"
     card_path.write_text(card_path.read_text().replace("{model_id}", model_id))
     return model_id
@@ -318,8 +319,11 @@ def add_bundle_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="bundle directory to write")
     parser.add_argument("--name", default="omniskel", help="model id prefix")
     parser.add_argument("--notes", default="", help="free text for the model card")
+    parser.add_argument("--dtype", default="float32", choices=["float32", "float16"],
+                        help="storage type of the weights (float16: half the size; they run in float32)")  # fmt: skip
 
 
 def run_bundle(args: argparse.Namespace) -> int:
-    print(build_bundle(args.vae, args.mask, args.res, args.length, args.out, args.name, args.notes))
+    dtype = getattr(torch, args.dtype)
+    print(build_bundle(args.vae, args.mask, args.res, args.length, args.out, args.name, args.notes, dtype))
     return 0
