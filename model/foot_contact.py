@@ -18,7 +18,7 @@ import torch
 from .features import CONTACT
 from .skeleton import FOOT_JOINTS
 
-CONTACT_PROBABILITY = 0.5  # the decoded contact channel is a probability-like value in [0, 1]
+CONTACT_PROBABILITY = 0.5  # the decoded contact channel estimates P(planted): its loss is a squared error
 MAX_PLANTED_HEIGHT_M = 0.15  # a foot joint above this height is never treated as planted
 
 
