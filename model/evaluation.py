@@ -47,6 +47,7 @@ from .features import (
     recover_root,
     skeleton_features,
 )
+from .foot_contact import keep_floor_contact
 from .kinematics import forward_kinematics, matrix_to_quat, quat_conj, quat_mul, repose, rot6d_to_matrix
 from .metrics import (
     diversity,
@@ -82,7 +83,7 @@ VAE_NOTE = (
 )
 PARAPHRASES = CONFIG_DIR / "eval" / "paraphrases.yaml"
 FPS = 20
-RESTORATIONS = ("position-based (no MRO)", "rotation-based restoration", "MRO")
+RESTORATIONS = ("position-based (no MRO)", "rotation-based restoration", "MRO", "MRO + floor contact (served)")
 
 
 @dataclass(frozen=True)
@@ -263,7 +264,7 @@ def _vae_dir(path: str | Path) -> Path:
 
 @torch.no_grad()
 def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], device: torch.device) -> dict[str, list]:
-    """Ground truth and the three restorations of every clip, each a list of (positions (F, 22, 3), lengths).
+    """Ground truth and the restorations of every clip, each a list of (positions (F, 22, 3), lengths).
     Clips of equal length are encoded together (the networks are convolutional in time: no padding)."""
     out: dict[str, list] = {name: [None] * len(clips) for name in ("truth", *RESTORATIONS)}
     for frames in sorted({c.frames for c in clips}):
@@ -289,6 +290,7 @@ def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], d
             RESTORATIONS[1]: rotation_restoration(pred, lengths),
             RESTORATIONS[2]: motion_restoration(position_based, lengths),
         }
+        rows[RESTORATIONS[3]] = keep_floor_contact(rows[RESTORATIONS[2]], position_based)
         for name, positions in rows.items():
             for k, i in enumerate(group):
                 out[name][i] = (positions[k], lengths[k])
@@ -418,7 +420,7 @@ def vae_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
     bars = []
     for setting, rows in report["settings"].items():
         for key, row in rows.items():
-            if key.endswith(", MRO"):
+            if ", MRO" in key:
                 value = row["skeleton_error_mm"]["mean"]
                 bars.append(_bar(f"skeleton error after MRO ({key}, {setting})", value, 1e-3, value <= 1e-3, "mm"))
     return bars

@@ -1,4 +1,13 @@
-"""Foot locking: remove the horizontal foot sliding that the decoder's root trajectory leaves, after MRO.
+"""Feet and floor after MRO: keeping the decoder's floor contact (on by default) and foot locking (optional).
+
+Floor contact. MRO rebuilds every frame from the predicted root with the requested bone lengths. The decoder's
+root height and leg lengths err together (on the 2026-12 SR-VAE: root 5 cm too high, legs ~3 cm too long, so
+the predicted feet still touch the floor); once MRO gives the legs their true lengths, the feet float, by 4 cm
+on average and by 13 cm from clip to clip. `keep_floor_contact` shifts each clip vertically by the median gap
+between its lowest foot joint before and after MRO, so the feet meet the floor where the decoder had them.
+One shift per clip adds no jitter and keeps bone lengths exact.
+
+Foot locking: remove the horizontal foot sliding that the decoder's root trajectory leaves, after MRO.
 
 The SR-VAE predicts the root velocity and, separately, a contact label for each foot joint (feature channel
 20 on ankles and toes, 1 = the joint is planted during the step t → t+1). Where the two disagree, a planted
@@ -41,3 +50,15 @@ def lock_feet(
     shift = torch.zeros_like(positions[..., :, 0, :])  # (..., T, 3)
     shift[..., 1:, 0], shift[..., 1:, 2] = offset[..., 0], offset[..., 1]
     return positions + shift[..., None, :]
+
+
+def keep_floor_contact(restored: torch.Tensor, predicted: torch.Tensor) -> torch.Tensor:
+    """restored (..., T, 22, 3) after MRO, predicted (..., T, 22, 3) the decoder's positions before it →
+    restored shifted vertically, one offset per clip: the median over frames of (lowest predicted foot joint −
+    lowest restored foot joint). All T frames must be real (crop padding first)."""
+    feet = list(FOOT_JOINTS)
+    gap = predicted[..., feet, 1].amin(dim=-1) - restored[..., feet, 1].amin(dim=-1)  # (..., T)
+    lift = gap.median(dim=-1).values  # (...,)
+    shift = torch.zeros(restored.shape[:-3] + (1, 1, 3), dtype=restored.dtype, device=restored.device)
+    shift[..., 1] = lift[..., None, None]
+    return restored + shift

@@ -1,11 +1,13 @@
-"""Foot locking (model/foot_contact.py): planted feet stay put, nothing else about the pose changes."""
+"""Feet after MRO (model/foot_contact.py): floor contact is kept; planted feet stay put; nothing else about
+the pose changes."""
 
 import torch
 
 from omniskel.model.features import CONTACT
-from omniskel.model.foot_contact import lock_feet
+from omniskel.model.foot_contact import keep_floor_contact, lock_feet
 from omniskel.model.kinematics import bone_vectors
-from omniskel.model.skeleton import FOOT_JOINTS
+from omniskel.model.mro import motion_restoration
+from omniskel.model.skeleton import FOOT_JOINTS, presets
 
 LEFT_ANKLE, LEFT_FOOT = FOOT_JOINTS[0], FOOT_JOINTS[1]
 
@@ -57,3 +59,31 @@ def test_batched_equals_single():
     out = lock_feet(batch, feats)
     assert torch.allclose(out[0], lock_feet(positions, features))
     assert torch.allclose(out[1], lock_feet(positions.flip(0), features.flip(0)))
+
+
+def test_floor_contact_puts_the_feet_back_where_the_decoder_had_them():
+    """A prediction whose legs are 10 % too long with its feet on the floor: MRO shortens the legs from the
+    root, so the feet float; keep_floor_contact brings the lowest foot back to the floor in every frame,
+    with one vertical shift (bone lengths and horizontal motion untouched)."""
+    lengths = torch.from_numpy(presets()["default"].bone_lengths).float()
+    positions, _ = sliding_clip(8)
+    legs = torch.tensor([1, 2, 4, 5, 7, 8, 10, 11])  # hips, knees, ankles, feet
+    long_legs = lengths.clone()
+    long_legs[legs] *= 1.1
+    predicted = motion_restoration(positions, long_legs)
+    predicted[..., 1] -= predicted[..., list(FOOT_JOINTS), 1].amin(-1, keepdim=True)  # feet on the floor
+    restored = motion_restoration(predicted, lengths[None].expand(8, 22))
+    assert restored[..., list(FOOT_JOINTS), 1].amin(-1).min() > 0.01  # floating after MRO
+    grounded = keep_floor_contact(restored, predicted)
+    assert grounded[..., list(FOOT_JOINTS), 1].amin(-1).abs().max() < 1e-5
+    assert torch.allclose(bone_vectors(grounded), bone_vectors(restored), atol=1e-6)
+    assert torch.equal(grounded[..., [0, 2]], restored[..., [0, 2]])
+    shift = grounded[..., 1] - restored[..., 1]
+    assert torch.allclose(shift, shift[:1, :1].expand_as(shift), atol=1e-6)  # one shift for the clip
+
+
+def test_floor_contact_is_per_clip_in_a_batch():
+    positions, _ = sliding_clip(6)
+    batch = torch.stack([positions, positions + torch.tensor([0.0, 0.2, 0.0])])  # the second floats 20 cm
+    grounded = keep_floor_contact(batch, positions.expand(2, -1, -1, -1))
+    assert torch.allclose(grounded[1], positions, atol=1e-6) and torch.allclose(grounded[0], positions, atol=1e-6)

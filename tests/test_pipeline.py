@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from omniskel.model.bundle import make_random_bundle
+from omniskel.model.features import positions_from_features
 from omniskel.model.mask_transformer import cosine_schedule
 from omniskel.model.pipeline import (
     STAGES,
@@ -20,7 +21,7 @@ from omniskel.model.pipeline import (
     SamplingOptions,
     sample_tokens,
 )
-from omniskel.model.skeleton import PARENTS, Skeleton, presets, resolve_skeleton
+from omniskel.model.skeleton import FOOT_JOINTS, PARENTS, Skeleton, presets, resolve_skeleton
 
 TEXTS = ["a person waves the right hand", "walk forward", "jump", "a man runs in a circle", "dance"]
 
@@ -70,6 +71,17 @@ def test_result_shapes_exact_frames_and_bone_lengths(pipe):
         np.testing.assert_allclose(
             bones, np.broadcast_to(req.skeleton.bone_lengths[1:], bones.shape), atol=atol, rtol=0
         )
+
+
+def test_feet_meet_the_floor_where_the_decoder_had_them(pipe):
+    """After MRO each clip is shifted so that its lowest foot joint is, in the median frame, as high as in the
+    decoder's own positions (recovered from the features it returns), on every skeleton of a mixed batch."""
+    reqs = [GenerationRequest("walk forward", s, 2.0, i) for i, s in enumerate(skeletons())]
+    for res in pipe.generate(reqs):
+        predicted = positions_from_features(torch.from_numpy(res.features))
+        feet = list(FOOT_JOINTS)
+        gap = predicted[:, feet, 1].amin(-1) - torch.from_numpy(res.positions)[:, feet, 1].amin(-1)
+        assert abs(float(gap.median())) < 1e-5, float(gap.median())
 
 
 def test_seeds_survive_batching(pipe):
