@@ -47,7 +47,6 @@ from .features import (
     recover_root,
     skeleton_features,
 )
-from .foot_contact import keep_floor_contact
 from .kinematics import forward_kinematics, matrix_to_quat, quat_conj, quat_mul, repose, rot6d_to_matrix
 from .metrics import (
     diversity,
@@ -62,7 +61,7 @@ from .metrics import (
     r_precision,
     skeleton_error_mm,
 )
-from .mro import motion_restoration
+from .mro import motion_restoration, restore
 from .skeleton import Skeleton, resolve_skeleton
 from .sr_vae import SRVAE
 from .text_encoder import CachedTextEncoder, build_text_encoder
@@ -83,7 +82,12 @@ VAE_NOTE = (
 )
 PARAPHRASES = CONFIG_DIR / "eval" / "paraphrases.yaml"
 FPS = 20
-RESTORATIONS = ("position-based (no MRO)", "rotation-based restoration", "MRO", "MRO + floor contact (served)")
+RESTORATIONS = (
+    "position-based (no MRO)",
+    "rotation-based restoration",
+    "MRO",
+    "served: smoothing + MRO + floor contact",
+)
 
 
 @dataclass(frozen=True)
@@ -290,7 +294,7 @@ def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], d
             RESTORATIONS[1]: rotation_restoration(pred, lengths),
             RESTORATIONS[2]: motion_restoration(position_based, lengths),
         }
-        rows[RESTORATIONS[3]] = keep_floor_contact(rows[RESTORATIONS[2]], position_based)
+        rows[RESTORATIONS[3]] = restore(position_based, lengths)
         for name, positions in rows.items():
             for k, i in enumerate(group):
                 out[name][i] = (positions[k], lengths[k])

@@ -32,9 +32,9 @@ import torch
 
 from .bundle import Bundle, load_bundle
 from .features import positions_from_features, skeleton_features
-from .foot_contact import keep_floor_contact, lock_feet
+from .foot_contact import lock_feet
 from .mask_transformer import cosine_schedule
-from .mro import motion_restoration
+from .mro import restore
 from .skeleton import NUM_JOINTS, Skeleton
 
 FPS = 20
@@ -264,7 +264,7 @@ class _Batch:
 
 class Pipeline:
     """Loaded model bundle + the batched generation function. Build with `Pipeline.from_bundle`.
-    After MRO the feet are put back on the floor where the decoder had them (`keep_floor_contact`).
+    Restoration is `mro.restore`: smoothing, MRO, the feet back on the floor where the decoder had them.
     foot_lock True adds foot locking after that (model/foot_contact.py). It is off by default: on the bundled
     model it cuts foot skating but also the travel of locomotion, and the evaluator's R-precision with it."""
 
@@ -434,17 +434,14 @@ class Pipeline:
                 batch.features[k] = out[g, : batch.frames[k]]
 
     def _mro_stage(self, batch: _Batch) -> None:
-        """Joint positions from the features, MRO to the exact bone lengths, the feet back on the floor (one
-        vertical shift per clip), then foot locking (a horizontal shift per frame; lengths stay exact): vectorised over the batch padded in time (every step is
+        """Joint positions from the features, `mro.restore` (smoothing, MRO to the exact bone lengths, the feet
+        back on the floor), then foot locking (a horizontal shift per frame; lengths stay exact): vectorised over the batch padded in time (every step is
         causal in time and padded frames have no contacts, so the padding never reaches real frames)."""
         longest = max(batch.frames)
         padded = torch.zeros((len(batch), longest) + batch.features[0].shape[1:], device=self.device)
         for k, f in enumerate(batch.features):
             padded[k, : f.shape[0]] = f
-        predicted = positions_from_features(padded)
-        positions = motion_restoration(predicted, batch.bone_lengths)
-        for k, f in enumerate(batch.frames):  # each clip's own real frames
-            positions[k, :f] = keep_floor_contact(positions[k, :f], predicted[k, :f])
+        positions = restore(positions_from_features(padded), batch.bone_lengths, batch.frames)
         if self.foot_lock:
             positions = lock_feet(positions, padded)
         batch.positions = [positions[k, :f] for k, f in enumerate(batch.frames)]
