@@ -175,6 +175,7 @@ def test_dockerignore_keeps_data_and_environments_out(tmp_path):
         "deploy/training/entrypoint.sh",
         "models/default/vae/model.safetensors",
         "models/default/card.md",
+        "models/evaluator/model.safetensors",
     ]
     dropped = [
         "data/skelemotion/train/clip.npz",
