@@ -21,7 +21,12 @@ model:
 train:
   batch_size: 32
   window: 64
-  max_steps: 4000
+  # The bundled SR-VAE came from three runs, each warm-started (--init-from) from the last: 3,200, 8,000 and
+  # 10,500 steps. The last ran this schedule: constant lr, ×0.1 for its final 1,500 steps (on 2 CPU ranks,
+  # ~140 steps/min). The validation pose error had stopped falling at the constant rate (issue 7 notes).
+  max_steps: 10500
+  lr_milestones: [9000]
+  lr_gamma: 0.1
   warmup_steps: 300
   lr: 2.0e-4
   log_every: 25
