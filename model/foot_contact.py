@@ -1,9 +1,9 @@
 """Feet and floor after MRO: keeping the decoder's floor contact (on by default) and foot locking (optional).
 
 Floor contact. MRO rebuilds every frame from the predicted root with the requested bone lengths. The decoder's
-root height and leg lengths err together (on the 2026-12 SR-VAE: root 5 cm too high, legs ~3 cm too long, so
-the predicted feet still touch the floor); once MRO gives the legs their true lengths, the feet float, by 4 cm
-on average and by 13 cm from clip to clip. `keep_floor_contact` shifts each clip vertically by the median gap
+root height and leg lengths err together (the bundled SR-VAE on `test` windows decoded to other skeletons:
+root 4 cm too high, thighs 1–2 cm too long, so the predicted feet still touch the floor); once MRO gives the
+legs their true lengths, the feet float, by 2 cm on average with a spread of 12 cm from clip to clip. `keep_floor_contact` shifts each clip vertically by the median gap
 between its lowest foot joint before and after MRO, so the feet meet the floor where the decoder had them.
 One shift per clip adds no jitter and keeps bone lengths exact.
 
