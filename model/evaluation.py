@@ -86,7 +86,7 @@ RESTORATIONS = (
     "position-based (no MRO)",
     "rotation-based restoration",
     "MRO",
-    "served: smoothing + MRO + floor contact",
+    "served: MRO + floor contact",
 )
 
 
@@ -424,7 +424,7 @@ def vae_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
     bars = []
     for setting, rows in report["settings"].items():
         for key, row in rows.items():
-            if ", MRO" in key:
+            if "MRO" in key and "no MRO" not in key:
                 value = row["skeleton_error_mm"]["mean"]
                 bars.append(_bar(f"skeleton error after MRO ({key}, {setting})", value, 1e-3, value <= 1e-3, "mm"))
     return bars

@@ -70,7 +70,7 @@ def canonical_offsets(lengths: torch.Tensor) -> torch.Tensor:
     return offsets
 
 
-def gaussian_smooth(x: torch.Tensor, sigma: float) -> torch.Tensor:
+def _gaussian_smooth(x: torch.Tensor, sigma: float) -> torch.Tensor:
     """Gaussian filter along dim −2 of (..., T, C), edges repeated (scipy's mode='nearest', truncate=4)."""
     radius = int(4.0 * sigma + 0.5)
     t = torch.arange(-radius, radius + 1, dtype=x.dtype)
@@ -99,7 +99,7 @@ def facing_rotation(positions: torch.Tensor, smooth: bool = True, humanml3d: boo
     up[..., 1] = 1.0
     forward = torch.cross(up, across, dim=-1)
     if smooth:
-        forward = gaussian_smooth(forward, FACING_SMOOTH_SIGMA)
+        forward = _gaussian_smooth(forward, FACING_SMOOTH_SIGMA)
     forward = forward / forward.norm(dim=-1, keepdim=True).clamp_min(1e-8)
     target = torch.zeros_like(forward)
     target[..., 2] = 1.0

@@ -16,9 +16,10 @@ A bone whose predicted length is below `eps` (or NaN) has no direction; it takes
 direction (a forward fill over time), or, when there is none, the canonical T-pose rest direction. The
 root positions must be finite.
 
-`restore` is MRO as the service runs it: a light Gaussian filter in time on the predicted positions first
-(σ = 1 frame; on SR-VAE reconstructions it halves the excess jerk and slightly lowers MPJPE, see the model
-card), then MRO, then `foot_contact.keep_floor_contact` (MRO's true leg lengths would leave the feet floating).
+`restore` is MRO as the service runs it: MRO, then `foot_contact.keep_floor_contact` (MRO's true leg
+lengths would otherwise leave the feet floating). No temporal filter: on the bundled SR-VAE (trained with a
+velocity term) a σ = 1 frame Gaussian halved the generated jitter to half the real motions' and lowered
+R-precision (model card, issue 7 notes).
 """
 
 from __future__ import annotations
@@ -28,13 +29,11 @@ from functools import lru_cache
 import numpy as np
 import torch
 
-from .features import gaussian_smooth
 from .foot_contact import keep_floor_contact
 from .kinematics import ANCESTORS, bone_vectors
 from .skeleton import NUM_JOINTS, PARENTS, REST_DIRECTIONS
 
 DEGENERATE_EPS = 1e-6  # metres: a predicted bone shorter than this has no usable direction
-SMOOTHING_SIGMA = 1.0  # frames (at 20 fps): `restore`'s temporal filter before MRO
 
 
 @lru_cache(maxsize=8)
@@ -95,14 +94,11 @@ def motion_restoration(
 def restore(
     predicted: torch.Tensor, lengths: torch.Tensor | np.ndarray, frames: list[int] | None = None
 ) -> torch.Tensor:
-    """The served restoration: predicted positions (B, T, 22, 3) → smoothed in time, MRO with `lengths`
-    (B, 22), feet back on the floor. `frames`: each clip's real frame count when the batch is padded in time
-    (the filter and the floor offset see only real frames; padded frames get plain MRO)."""
+    """The served restoration: predicted positions (B, T, 22, 3) → MRO with `lengths` (B, 22) → feet back on
+    the floor. `frames`: each clip's real frame count when the batch is padded in time (the floor offset sees
+    only real frames; padded frames get plain MRO)."""
     frames = frames if frames is not None else [predicted.shape[1]] * predicted.shape[0]
-    smoothed = predicted.clone()
+    positions = motion_restoration(predicted, lengths)
     for k, f in enumerate(frames):
-        smoothed[k, :f] = gaussian_smooth(predicted[k, :f].flatten(-2), SMOOTHING_SIGMA).view(f, NUM_JOINTS, 3)
-    positions = motion_restoration(smoothed, lengths)
-    for k, f in enumerate(frames):
-        positions[k, :f] = keep_floor_contact(positions[k, :f], smoothed[k, :f])
+        positions[k, :f] = keep_floor_contact(positions[k, :f], predicted[k, :f])
     return positions

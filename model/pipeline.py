@@ -264,7 +264,7 @@ class _Batch:
 
 class Pipeline:
     """Loaded model bundle + the batched generation function. Build with `Pipeline.from_bundle`.
-    Restoration is `mro.restore`: smoothing, MRO, the feet back on the floor where the decoder had them.
+    Restoration is `mro.restore`: MRO, then the feet back on the floor where the decoder had them.
     foot_lock True adds foot locking after that (model/foot_contact.py). It is off by default: on the bundled
     model it cuts foot skating but also the travel of locomotion, and the evaluator's R-precision with it."""
 
@@ -434,8 +434,8 @@ class Pipeline:
                 batch.features[k] = out[g, : batch.frames[k]]
 
     def _mro_stage(self, batch: _Batch) -> None:
-        """Joint positions from the features, `mro.restore` (smoothing, MRO to the exact bone lengths, the feet
-        back on the floor), then foot locking (a horizontal shift per frame; lengths stay exact): vectorised over the batch padded in time (every step is
+        """Joint positions from the features, `mro.restore` (MRO to the exact bone lengths, the feet back on
+        the floor), then foot locking (a horizontal shift per frame; lengths stay exact): vectorised over the batch padded in time (every step is
         causal in time and padded frames have no contacts, so the padding never reaches real frames)."""
         longest = max(batch.frames)
         padded = torch.zeros((len(batch), longest) + batch.features[0].shape[1:], device=self.device)

@@ -200,20 +200,22 @@ def test_benchmark_runs_and_reports():
     assert 0 < report["min_ms"] <= report["median_ms"] <= report["max_ms"]
 
 
-def test_served_restore_exact_lengths_less_jerk_and_padding_never_leaks():
-    """mro.restore on a noisy real-scale pose sequence: exact bone lengths, far less jerk than plain MRO, and a
-    clip padded with garbage frames restores its real frames exactly as the clip alone."""
-    from omniskel.model.metrics import jitter
+def test_served_restore_exact_lengths_feet_on_the_floor_and_padding_never_leaks():
+    """mro.restore on a noisy pose sequence whose feet touch the floor: exact bone lengths, the lowest foot back
+    on the floor, and a clip padded with garbage frames restores its real frames exactly as the clip alone."""
     from omniskel.model.mro import restore
+    from omniskel.model.skeleton import FOOT_JOINTS
 
     torch.manual_seed(0)
     lengths = torch.from_numpy(presets()["default"].bone_lengths).float()
-    rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths, torch.tensor([0, 0.9, 0]))
+    rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths * 1.1, torch.tensor([0, 0.9, 0]))
     sway = 0.1 * torch.sin(torch.linspace(0, 6, 40))[:, None, None] * torch.tensor([1.0, 0.0, 0.0])
-    noisy = (rest + sway + 0.01 * torch.randn(40, 22, 3))[None]  # (1, 40, 22, 3)
-    served, plain = restore(noisy, lengths[None]), motion_restoration(noisy, lengths[None])
+    noisy = (rest + sway + 0.01 * torch.randn(40, 22, 3))[None]  # (1, 40, 22, 3), legs 10 % too long
+    noisy[..., 1] -= noisy[..., list(FOOT_JOINTS), 1].amin(-1, keepdim=True)  # lowest foot on the floor
+    served = restore(noisy, lengths[None])
     bones = bone_vectors(served).norm(dim=-1)[..., 1:]
     assert torch.allclose(bones, lengths[1:].expand_as(bones), atol=1e-5)
-    assert float(jitter(served).mean()) < 0.5 * float(jitter(plain).mean())
+    gap = noisy[..., list(FOOT_JOINTS), 1].amin(-1) - served[..., list(FOOT_JOINTS), 1].amin(-1)
+    assert float(gap.median().abs()) < 1e-6 and float(motion_restoration(noisy, lengths[None])[..., 1].min()) > 0.02
     padded = torch.cat([noisy, torch.full((1, 10, 22, 3), 5.0)], dim=1)
     assert torch.allclose(restore(padded, lengths[None], frames=[40])[:, :40], served, atol=1e-6)

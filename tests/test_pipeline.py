@@ -9,9 +9,8 @@ import pytest
 import torch
 
 from omniskel.model.bundle import make_random_bundle
-from omniskel.model.features import gaussian_smooth, positions_from_features
+from omniskel.model.features import positions_from_features
 from omniskel.model.mask_transformer import cosine_schedule
-from omniskel.model.mro import SMOOTHING_SIGMA
 from omniskel.model.pipeline import (
     STAGES,
     GenerationRequest,
@@ -76,11 +75,10 @@ def test_result_shapes_exact_frames_and_bone_lengths(pipe):
 
 def test_feet_meet_the_floor_where_the_decoder_had_them(pipe):
     """After MRO each clip is shifted so that its lowest foot joint is, in the median frame, as high as in the
-    decoder's own (smoothed) positions, recovered from the features it returns, on every skeleton of a batch."""
+    decoder's own positions, recovered from the features it returns, on every skeleton of a batch."""
     reqs = [GenerationRequest("walk forward", s, 2.0, i) for i, s in enumerate(skeletons())]
     for res in pipe.generate(reqs):
         predicted = positions_from_features(torch.from_numpy(res.features))
-        predicted = gaussian_smooth(predicted.flatten(-2), SMOOTHING_SIGMA).view(predicted.shape)
         feet = list(FOOT_JOINTS)
         gap = predicted[:, feet, 1].amin(-1) - torch.from_numpy(res.positions)[:, feet, 1].amin(-1)
         assert abs(float(gap.median())) < 1e-5, float(gap.median())
