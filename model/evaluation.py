@@ -88,6 +88,7 @@ RESTORATIONS = (
     "MRO",
     "served: MRO + floor contact",
 )
+AFTER_MRO = tuple(f", {name}" for name in RESTORATIONS[2:])  # row-key endings of the restorations that run MRO
 
 
 @dataclass(frozen=True)
@@ -424,7 +425,7 @@ def vae_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
     bars = []
     for setting, rows in report["settings"].items():
         for key, row in rows.items():
-            if "MRO" in key and "no MRO" not in key:
+            if key.endswith(AFTER_MRO):
                 value = row["skeleton_error_mm"]["mean"]
                 bars.append(_bar(f"skeleton error after MRO ({key}, {setting})", value, 1e-3, value <= 1e-3, "mm"))
     return bars

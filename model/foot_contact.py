@@ -3,8 +3,9 @@
 Floor contact. MRO rebuilds every frame from the predicted root with the requested bone lengths. The decoder's
 root height and leg lengths err together (the bundled SR-VAE on `test` windows decoded to other skeletons:
 root 4 cm too high, thighs 1–2 cm too long, so the predicted feet still touch the floor); once MRO gives the
-legs their true lengths, the feet float, by 2 cm on average with a spread of 12 cm from clip to clip. `keep_floor_contact` shifts each clip vertically by the median gap
-between its lowest foot joint before and after MRO, so the feet meet the floor where the decoder had them.
+legs their true lengths, the feet float, by 2 cm on average with a spread of 12 cm from clip to clip.
+`keep_floor_contact` shifts each clip vertically by the median gap between its lowest foot joint before and
+after MRO, so the feet meet the floor where the decoder had them.
 One shift per clip adds no jitter and keeps bone lengths exact.
 
 Foot locking: remove the horizontal foot sliding that the decoder's root trajectory leaves, after MRO.

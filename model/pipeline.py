@@ -435,8 +435,9 @@ class Pipeline:
 
     def _mro_stage(self, batch: _Batch) -> None:
         """Joint positions from the features, `mro.restore` (MRO to the exact bone lengths, the feet back on
-        the floor), then foot locking (a horizontal shift per frame; lengths stay exact): vectorised over the batch padded in time (every step is
-        causal in time and padded frames have no contacts, so the padding never reaches real frames)."""
+        the floor), then foot locking (a horizontal shift per frame; lengths stay exact): vectorised over the
+        batch padded in time. `restore` sees each clip's real frames; locking is causal in time and padded
+        frames have no contacts, so the padding never reaches real frames."""
         longest = max(batch.frames)
         padded = torch.zeros((len(batch), longest) + batch.features[0].shape[1:], device=self.device)
         for k, f in enumerate(batch.features):
