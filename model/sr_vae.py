@@ -34,6 +34,7 @@ from torch import nn
 from .config import dataclass_from_dict
 from .features import CONTACT, MOTION_DIM, SKELETON_DIM, Normalizer, applicable_mask, positions_from_features
 from .kgca import fusion_layer
+from .metrics import FPS, SKATING_SPEED_M_S, grounded_foot_steps
 from .rvq import ResidualVQ
 
 
@@ -62,6 +63,7 @@ class SRVAEConfig:
     commit_beta: float = 0.02
     position_lambda: float = 2.0
     velocity_lambda: float = 0.0  # not in the paper's Eq. (3): L1 on frame-to-frame joint displacements
+    planted_foot_lambda: float = 0.0  # not in the paper either: L1 on the steps of feet the target plants
     symmetric: bool = False
     motion_dim: int = MOTION_DIM
     skeleton_dim: int = SKELETON_DIM
@@ -275,11 +277,15 @@ def weights_state(module: nn.Module, dtype: torch.dtype = torch.float32) -> dict
 def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, config: SRVAEConfig,
                 joint_mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:  # fmt: skip
     """Eq. (3): L1 on the applicable target features (squared error on contacts) + β·commitment + λ·L1 on joint
-    positions, plus λ_vel·L1 on their frame-to-frame displacements (a velocity term as MoMask's VQ-VAE has).
+    positions, plus two terms of our own: λ_vel·L1 on the joints' frame-to-frame displacements (a velocity
+    term as MoMask's VQ-VAE has) and λ_foot·L1 on the horizontal steps of the predicted feet wherever the
+    target's foot is planted (grounded and not sliding, by the skating metric's own thresholds).
 
-    Why the velocity term: without it the recovered positions were right on average but their per-frame
+    Why: without the velocity term the recovered positions were right on average but their per-frame
     displacements were nearly noise (L1 error 8.7 mm/frame against a true mean of 10.0 on the bundle of
-    2026-12-15), which is jitter and foot skating.
+    2026-12-15), which is jitter. With it, decoded stance feet still slid at a median 0.7 m/s (real: 0.002),
+    a skating ratio of 0.48 against 0.08: the foot joints are 4 of 22 in the velocity mean, and an error
+    spread over the body costs the same as one that makes the feet slide.
 
     target (B, T, J, 21) normalised. Positions are recovered differentiably from the denormalised features
     (root from joint 0's root channels, joints from RIC), in metres, for both prediction and target."""
@@ -299,10 +305,21 @@ def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, 
     pos_err = pred_pos - true_pos  # (B, T, J, 3)
     vel_err = pos_err[:, 1:] - pos_err[:, :-1]  # (B, T−1, J, 3) error of the per-frame displacements
     positions, velocities = _joint_mean(pos_err.abs(), joint_mask), _joint_mean(vel_err.abs(), joint_mask)
+    planted_feet = _planted_foot_slide(pred_pos, true_pos)
     total = (features + config.commit_beta * out.commit_loss + config.position_lambda * positions
-             + config.velocity_lambda * velocities)  # fmt: skip
+             + config.velocity_lambda * velocities + config.planted_foot_lambda * planted_feet)  # fmt: skip
     return {"loss": total, "features": features, "commit": out.commit_loss, "positions": positions,
-            "velocities": velocities}  # fmt: skip
+            "velocities": velocities, "planted_feet": planted_feet}  # fmt: skip
+
+
+def _planted_foot_slide(pred_pos: torch.Tensor, true_pos: torch.Tensor) -> torch.Tensor:
+    """Mean |x|, |z| step (metres/frame) of the predicted foot joints over the steps (B, T−1, F) in which the
+    target's foot is planted; 0 when no foot is planted. Positions (B, T, J, 3)."""
+    grounded, true_step = grounded_foot_steps(true_pos)  # (B, T−1, F), (B, T−1, F, 2)
+    planted = grounded & (true_step.norm(dim=-1) * FPS <= SKATING_SPEED_M_S)
+    _, pred_step = grounded_foot_steps(pred_pos)
+    weight = planted[..., None].to(pred_step.dtype).expand(pred_step.shape)
+    return (pred_step.abs() * weight).sum() / weight.sum().clamp_min(1.0)
 
 
 def _joint_mean(values: torch.Tensor, joint_mask: torch.Tensor | None) -> torch.Tensor:

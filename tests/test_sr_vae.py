@@ -316,3 +316,23 @@ def test_contact_loss_is_minimised_by_the_contact_probability():
 
     assert loss_when_predicting(0.7) < loss_when_predicting(1.0)
     assert loss_when_predicting(0.7) < loss_when_predicting(0.6)
+
+
+def test_planted_foot_term_charges_a_sliding_foot_only_where_the_target_plants_it():
+    """A prediction whose foot slides while the target's is planted costs more than the same slide while the
+    target's foot is in the air, and the term is zero when the prediction plants the foot too."""
+    from omniskel.model.metrics import FPS
+    from omniskel.model.skeleton import FOOT_JOINTS
+    from omniskel.model.sr_vae import _planted_foot_slide
+
+    frames, foot = 8, FOOT_JOINTS[0]
+    planted = torch.zeros(1, frames, 22, 3)  # every joint on the floor, still
+    lifted = planted.clone()
+    lifted[..., 1] = 0.5  # every joint half a metre up
+    slide = torch.zeros(1, frames, 22, 3)
+    slide[:, :, foot, 0] = torch.arange(frames) * (1.0 / FPS)  # 1 m/s along x
+    assert float(_planted_foot_slide(planted, planted)) == 0.0
+    on_floor = float(_planted_foot_slide(planted + slide, planted))
+    in_air = float(_planted_foot_slide(lifted + slide, lifted))
+    assert in_air == 0.0
+    assert on_floor == pytest.approx((1.0 / FPS) / (2 * len(FOOT_JOINTS)))  # one of F feet, |x| of (x, z)

@@ -24,6 +24,7 @@ import torch
 from ..dataset.loader import PairBatch, SkeleMotion
 from ..features import Normalizer, bone_lengths_of, motion_features, positions_from_features, skeleton_features
 from ..kinematics import repose
+from ..metrics import foot_skating_ratio
 from ..mro import motion_restoration
 from ..skeleton import presets
 from ..sr_vae import SRVAE, SRVAEConfig, sr_vae_loss
@@ -122,6 +123,8 @@ def evaluate(model: SRVAE, normalizer: Normalizer, ds: SkeleMotion, n_batches: i
             "mpjpe_root_mm": 1000 * (root(mro_pos) - root(true_pos)).norm(dim=-1).mean(),
             "bone_error_raw_mm": 1000 * (bone_lengths_of(pred_pos)[..., 1:] - lengths).abs().mean(),
             "bone_error_mm": 1000 * (bone_lengths_of(mro_pos)[..., 1:] - lengths).abs().mean(),
+            "skating_raw": foot_skating_ratio(pred_pos).mean(),
+            "skating_target": foot_skating_ratio(true_pos).mean(),
         }
         for key, value in metrics.items():
             sums[key] = sums.get(key, 0.0) + float(value) / n_batches
