@@ -285,7 +285,9 @@ def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, 
     displacements were nearly noise (L1 error 8.7 mm/frame against a true mean of 10.0 on the bundle of
     2026-12-15), which is jitter. With it, decoded stance feet still slid at a median 0.7 m/s (real: 0.002),
     a skating ratio of 0.48 against 0.08: the foot joints are 4 of 22 in the velocity mean, and an error
-    spread over the body costs the same as one that makes the feet slide.
+    spread over the body costs the same as one that makes the feet slide. The foot term is off in the
+    shipped configs: at λ_foot = 20 it cut the generated skating 0.47 → 0.27 but cost R-precision
+    (0.60 → 0.52) and smoothness (models/default/MODEL_CARD.md, "Tried and not shipped").
 
     target (B, T, J, 21) normalised. Positions are recovered differentiably from the denormalised features
     (root from joint 0's root channels, joints from RIC), in metres, for both prediction and target."""
