@@ -89,16 +89,21 @@ def jitter_error(
     return (jitter(pred, fps, mask) - jitter(target, fps, mask)).abs()
 
 
-def grounded_foot_steps(
-    positions: torch.Tensor, height: float = SKATING_HEIGHT_M, feet: tuple[int, ...] = FOOT_JOINTS
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The foot joints' frame steps t → t+1: grounded (..., T−1, F), True where the joint is lower than
-    `height` in both frames, and the horizontal step (..., T−1, F, 2) in metres (x, z)."""
+def foot_steps(
+    positions: torch.Tensor,
+    fps: float = FPS,
+    height: float = SKATING_HEIGHT_M,
+    speed: float = SKATING_SPEED_M_S,
+    feet: tuple[int, ...] = FOOT_JOINTS,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The foot joints' frame steps t → t+1, by the skating metric's thresholds: grounded (..., T−1, F), True
+    where the joint is lower than `height` in both frames; sliding (..., T−1, F), True where its horizontal
+    speed exceeds `speed`; and the horizontal step (..., T−1, F, 2) in metres (x, z)."""
     feet_pos = positions[..., list(feet), :]  # (..., T, F, 3)
     low = feet_pos[..., 1] < height  # (..., T, F)
     grounded = low[..., 1:, :] & low[..., :-1, :]  # (..., T−1, F)
-    step = feet_pos[..., 1:, :, :] - feet_pos[..., :-1, :, :]  # (..., T−1, F, 3)
-    return grounded, step[..., [0, 2]]
+    step = (feet_pos[..., 1:, :, :] - feet_pos[..., :-1, :, :])[..., [0, 2]]  # (..., T−1, F, 2)
+    return grounded, step.norm(dim=-1) * fps > speed, step
 
 
 def foot_skating_ratio(
@@ -112,12 +117,12 @@ def foot_skating_ratio(
     """Fraction of frame steps t → t+1 (t = 0..T−2) in which a foot joint skates, per sequence:
 
         skate_t = ∃ j ∈ feet: y_tj < h  ∧  y_{t+1,j} < h  ∧  ‖xz_{t+1,j} − xz_tj‖₂ · fps > v
+        SkateRatio = 1/(T−1) Σ_t skate_t
 
     feet: ankles and toes (left_ankle, left_foot, right_ankle, right_foot), heights above the floor y = 0;
     h = 5 cm and v = 0.5 m/s (HumanML3D-style: 2.5 cm per frame at 20 fps). A joint is grounded only if it
     is low in both frames, so lifting off while moving does not count."""
-    grounded, step = grounded_foot_steps(positions, height, feet)
-    sliding = step.norm(dim=-1) * fps > speed  # (..., T−1, F)
+    grounded, sliding, _ = foot_steps(positions, fps, height, speed, feet)
     skate = (grounded & sliding).any(dim=-1).to(positions.dtype)  # (..., T−1)
     return _masked_mean(skate, _window_mask(mask, 2))
 

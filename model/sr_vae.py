@@ -34,7 +34,7 @@ from torch import nn
 from .config import dataclass_from_dict
 from .features import CONTACT, MOTION_DIM, SKELETON_DIM, Normalizer, applicable_mask, positions_from_features
 from .kgca import fusion_layer
-from .metrics import FPS, SKATING_SPEED_M_S, grounded_foot_steps
+from .metrics import foot_steps
 from .rvq import ResidualVQ
 
 
@@ -317,9 +317,9 @@ def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, 
 def _planted_foot_slide(pred_pos: torch.Tensor, true_pos: torch.Tensor) -> torch.Tensor:
     """Mean |x|, |z| step (metres/frame) of the predicted foot joints over the steps (B, T−1, F) in which the
     target's foot is planted; 0 when no foot is planted. Positions (B, T, J, 3)."""
-    grounded, true_step = grounded_foot_steps(true_pos)  # (B, T−1, F), (B, T−1, F, 2)
-    planted = grounded & (true_step.norm(dim=-1) * FPS <= SKATING_SPEED_M_S)
-    _, pred_step = grounded_foot_steps(pred_pos)
+    grounded, sliding, _ = foot_steps(true_pos)  # (B, T−1, F) each
+    planted = grounded & ~sliding
+    _, _, pred_step = foot_steps(pred_pos)  # (B, T−1, F, 2)
     weight = planted[..., None].to(pred_step.dtype).expand(pred_step.shape)
     return (pred_step.abs() * weight).sum() / weight.sum().clamp_min(1.0)
 
