@@ -172,7 +172,13 @@ def recover_root(root: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 def recover_from_ric(root: torch.Tensor, ric: torch.Tensor) -> torch.Tensor:
     """World positions (..., T, 22, 3) from root features (..., T, 4) and RIC positions (..., T, J', 3) of
     joints 1..21 (J' = 21) or of all 22 joints (joint 0's entry is then ignored). Differentiable."""
-    r_rot, root_pos = recover_root(root)
+    return place_body(*recover_root(root), ric)
+
+
+def place_body(r_rot: torch.Tensor, root_pos: torch.Tensor, ric: torch.Tensor) -> torch.Tensor:
+    """World positions (..., T, 22, 3): the RIC body (..., T, J', 3) turned by the facing quaternions r_rot
+    (..., T, 4) and set on the root path root_pos (..., T, 3). `recover_from_ric` takes both from one clip's
+    root features; the SR-VAE loss mixes two clips' (sr_vae._loss_positions)."""
     if ric.shape[-2] == NUM_JOINTS:
         ric = ric[..., 1:, :]
     joints = quat_rotate(quat_conj(r_rot)[..., None, :].expand(ric.shape[:-1] + (4,)), ric)

@@ -32,7 +32,18 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from .config import dataclass_from_dict
-from .features import CONTACT, MOTION_DIM, SKELETON_DIM, Normalizer, applicable_mask, positions_from_features
+from .features import (
+    CONTACT,
+    MOTION_DIM,
+    RIC,
+    ROOT,
+    SKELETON_DIM,
+    Normalizer,
+    applicable_mask,
+    place_body,
+    positions_from_features,
+    recover_root,
+)
 from .kgca import fusion_layer
 from .metrics import foot_steps
 from .rvq import ResidualVQ
@@ -289,8 +300,16 @@ def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, 
     shipped configs: at λ_foot = 20 it cut the generated skating 0.47 → 0.27 but cost R-precision
     (0.60 → 0.52) and smoothness (models/default/MODEL_CARD.md, "Tried and not shipped").
 
-    target (B, T, J, 21) normalised. Positions are recovered differentiably from the denormalised features
-    (root from joint 0's root channels, joints from RIC), in metres, for both prediction and target."""
+    The predicted positions in these terms turn the predicted body by the *target's* heading and set it on the
+    predicted root path (`_loss_positions`). Why: the heading is the integral of the yaw-velocity channel, so
+    a position loss on the predicted heading is periodic in it. A decoder that spins a full turn is then in a
+    local minimum, since any slower spin leaves the body facing the wrong way. The bundles up to 2026-12-16
+    were trained that way and turned waving motions by 360° in under a second (57 % of 64-frame training
+    windows). The yaw channel is still learned by the feature term, and the heading still moves the root
+    path, which is where it matters for walks.
+
+    target (B, T, J, 21) normalised. Positions are recovered differentiably from the denormalised features,
+    in metres."""
     mask = applicable_mask().to(target.device).to(target.dtype)[None, None]  # (1, 1, J, 21)
     if joint_mask is not None:
         mask = mask * joint_mask[:, None, :, None].to(target.dtype)  # (B, 1, J, 21)
@@ -302,8 +321,9 @@ def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, 
     is_contact[CONTACT] = True
     per_entry = torch.where(is_contact, error.square(), error.abs())
     features = (per_entry * mask).sum() / mask.sum()
-    pred_pos = positions_from_features(normalizer.denormalize(out.features.float()))  # (B, T, J, 3)
-    true_pos = positions_from_features(normalizer.denormalize(target.float()))
+    pred_pos, true_pos = _loss_positions(
+        normalizer.denormalize(out.features.float()), normalizer.denormalize(target.float())
+    )
     pos_err = pred_pos - true_pos  # (B, T, J, 3)
     vel_err = pos_err[:, 1:] - pos_err[:, :-1]  # (B, T−1, J, 3) error of the per-frame displacements
     positions, velocities = _joint_mean(pos_err.abs(), joint_mask), _joint_mean(vel_err.abs(), joint_mask)
@@ -312,6 +332,14 @@ def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, 
              + config.velocity_lambda * velocities + config.planted_foot_lambda * planted_feet)  # fmt: skip
     return {"loss": total, "features": features, "commit": out.commit_loss, "positions": positions,
             "velocities": velocities, "planted_feet": planted_feet}  # fmt: skip
+
+
+def _loss_positions(pred: torch.Tensor, true: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Positions (B, T, J, 3) for the loss from denormalised features (B, T, J, 21): the predicted body turned
+    by the target's heading on the predicted root path, and the target's own positions."""
+    true_heading, _ = recover_root(true[..., 0, ROOT])  # (B, T, 4)
+    _, pred_path = recover_root(pred[..., 0, ROOT])  # (B, T, 3)
+    return place_body(true_heading, pred_path, pred[..., 1:, RIC]), positions_from_features(true)
 
 
 def _planted_foot_slide(pred_pos: torch.Tensor, true_pos: torch.Tensor) -> torch.Tensor:

@@ -1,6 +1,7 @@
 """SR-VAE networks: K-GCA masking (against a dense reference of Eq. 5-7), each RVQ mechanism, shapes, ablations,
 persistence, and that the loss of Eq. (3) goes down when overfitting one real batch."""
 
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -336,3 +337,30 @@ def test_planted_foot_term_charges_a_sliding_foot_only_where_the_target_plants_i
     in_air = float(_planted_foot_slide(lifted + slide, lifted))
     assert in_air == 0.0
     assert on_floor == pytest.approx((1.0 / FPS) / (2 * len(FOOT_JOINTS)))  # one of F feet, |x| of (x, z)
+
+
+def test_position_terms_grow_with_a_spurious_spin_instead_of_forgiving_a_full_turn():
+    """A decoded body that spins where the target stands still must cost more the further it spins. With the
+    body placed on the predicted heading, a full turn ends facing the right way and cost less than a half
+    turn, a local minimum the bundles up to 2026-12-16 sat in (sr_vae_loss)."""
+    from omniskel.model.features import ANCESTORS, ROOT, canonical_offsets, motion_features
+    from omniskel.model.skeleton import presets
+    from omniskel.model.sr_vae import SRVAEOutput
+
+    lengths = torch.as_tensor(presets()["default"].bone_lengths, dtype=torch.float32)
+    rest = ANCESTORS @ canonical_offsets(lengths)  # (22, 3) T-pose, arms out to the sides
+    rest[:, 1] += 1.0 - rest[:, 1].min()
+    target = motion_features(rest.expand(33, 22, 3).clone(), lengths)[None]  # (1, 32, 22, 21), standing still
+    identity = Normalizer(mean=torch.zeros(NUM_JOINTS, MOTION_DIM), std=torch.ones(NUM_JOINTS, MOTION_DIM))
+
+    def position_terms(turns: float) -> float:
+        features = target.clone()
+        features[:, 8:24, 0, ROOT.start] = turns * torch.pi / 16  # half the yaw change per frame, 16 frames
+        out = SRVAEOutput(features=features, commit_loss=torch.zeros(()), perplexity=torch.zeros(1),
+                          indices=torch.zeros(1, 8, 1, dtype=torch.long))  # fmt: skip
+        losses = sr_vae_loss(out, target, identity, tiny_config())
+        return float(losses["positions"] + losses["velocities"] + losses["features"])
+
+    costs = [position_terms(t) for t in (0.0, 0.25, 0.5, 0.75, 1.0)]
+    assert costs[0] == pytest.approx(0.0, abs=1e-6)
+    assert all(a < b for a, b in pairwise(costs)), costs

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 from safetensors.torch import load_file
 
 from omniskel.model.dataset.loader import SkeleMotion
@@ -98,6 +99,25 @@ def test_init_from_starts_a_new_run_from_trained_weights(tiny_dataset, tmp_path)
                        load_file(str(warm / "normalizer.safetensors"))["std"])  # fmt: skip
     state = torch.load(warm / "trainer_state.pt", weights_only=True)
     assert state["step"] == 1 and all(float(s["step"]) == 1 for s in state["optimizer"]["state"].values())
+
+
+def test_frozen_encoder_and_quantizer_keep_every_token(tiny_dataset, tmp_path):
+    """train.frozen [encoder, quantizer] retrains only the decoder: encoder weights and codebooks stay bit for
+    bit, so the tokens the transformers were trained on do not change; the decoder does move."""
+    first = train_vae(TINY, tiny_dataset, tmp_path / "first", max_steps=4)
+    config = yaml.safe_load(TINY.read_text())
+    config["train"]["frozen"] = ["encoder", "quantizer"]
+    frozen_yaml = tmp_path / "frozen.yaml"
+    frozen_yaml.write_text(yaml.safe_dump(config))
+    tuned = train_vae(frozen_yaml, tiny_dataset, tmp_path / "tuned", max_steps=3, init_from=first)
+    a, b = load_file(str(first / "model.safetensors")), load_file(str(tuned / "model.safetensors"))
+    kept = [k for k in a if k.startswith(("encoder.", "quantizer."))]
+    assert kept and all(torch.equal(a[k], b[k]) for k in kept)
+    assert not torch.equal(a["decoder.out.weight"], b["decoder.out.weight"])
+    with pytest.raises(ValueError, match="no submodule 'decodr'"):
+        config["train"]["frozen"] = ["decodr"]
+        frozen_yaml.write_text(yaml.safe_dump(config))
+        train_vae(frozen_yaml, tiny_dataset, tmp_path / "typo", max_steps=1, init_from=first)
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tiny_dataset, tmp_path):

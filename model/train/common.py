@@ -58,6 +58,9 @@ class TrainConfig:
     checkpoint_every: int = 1000
     normalizer_windows: int = 2048
     mixed_precision: bool = True  # bf16 (or fp16 with loss scaling) on GPUs; ignored on CPU
+    # SR-VAE job only: submodules kept as initialised, e.g. [encoder, quantizer] retrains the decoder of an
+    # --init-from SR-VAE without changing one token, so the transformers trained on its tokens stay valid
+    frozen: list[str] = field(default_factory=list)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:

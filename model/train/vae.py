@@ -14,15 +14,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 
 from ..dataset.loader import PairBatch, SkeleMotion
-from ..features import Normalizer, bone_lengths_of, motion_features, positions_from_features, skeleton_features
+from ..features import ROOT, Normalizer, bone_lengths_of, motion_features, positions_from_features, skeleton_features
 from ..kinematics import repose
 from ..metrics import foot_skating_ratio
 from ..mro import motion_restoration
@@ -93,6 +95,13 @@ def retarget_batch(batch: PairBatch, lengths: np.ndarray) -> PairBatch:
     return replace(batch, positions_tgt=positions.float().numpy(), lengths_tgt=target)
 
 
+def extra_turn(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
+    """(B,) 1.0 where the decoded heading turns more than half a turn further than the target's over the
+    window (a spin the target does not have), from denormalised features (B, T, J, 21)."""
+    turned = lambda f: 2 * f[..., 0, ROOT.start].abs().sum(-1)  # noqa: E731  the channel holds half the yaw change
+    return (turned(pred) - turned(true) > math.pi).float()
+
+
 @torch.no_grad()
 def evaluate(model: SRVAE, normalizer: Normalizer, ds: SkeleMotion, n_batches: int, batch_size: int, window: int,
              device: torch.device, seed: int = EVAL_SEED, target_lengths: np.ndarray | None = None) -> dict[str, float]:  # fmt: skip
@@ -125,6 +134,7 @@ def evaluate(model: SRVAE, normalizer: Normalizer, ds: SkeleMotion, n_batches: i
             "bone_error_mm": 1000 * (bone_lengths_of(mro_pos)[..., 1:] - lengths).abs().mean(),
             "skating_raw": foot_skating_ratio(pred_pos).mean(),
             "skating_target": foot_skating_ratio(true_pos).mean(),
+            "extra_turn_windows": extra_turn(normalizer.denormalize(pred), normalizer.denormalize(x.target)).mean(),
         }
         for key, value in metrics.items():
             sums[key] = sums.get(key, 0.0) + float(value) / n_batches
@@ -144,6 +154,26 @@ def evaluate(model: SRVAE, normalizer: Normalizer, ds: SkeleMotion, n_batches: i
     sums["token_agreement_other_motion"] = diff_hits / max(diff_total, 1.0)
     model.train(was_training)
     return sums
+
+
+def freeze(model: SRVAE, names: list[str]) -> list[nn.Module]:
+    """The submodules named in `names` (attributes of SRVAE), with gradients switched off."""
+    modules = []
+    for name in names:
+        module = getattr(model, name, None)
+        if not isinstance(module, nn.Module):
+            raise ValueError(f"train.frozen: SRVAE has no submodule {name!r} (encoder, quantizer, decoder)")
+        module.requires_grad_(False)
+        modules.append(module)
+    return modules
+
+
+def train_mode(model: SRVAE, frozen: list[nn.Module]) -> None:
+    """Training mode except for frozen parts, which stay in eval mode: a frozen quantizer neither moves its EMA
+    codebooks nor drops layers, and a frozen encoder keeps its dropout off."""
+    model.train()
+    for module in frozen:
+        module.eval()
 
 
 def train_vae(config_path: str | Path, data_dir: str | Path, out_dir: str | Path, resume: bool = False,
@@ -172,6 +202,7 @@ def train_vae(config_path: str | Path, data_dir: str | Path, out_dir: str | Path
         model = SRVAE(model_cfg).to(rt.device)
         if init_from is not None:
             warm_start(model, init_from, rt)
+        frozen = freeze(model, cfg.frozen)
         optimizer = make_optimizer(model, cfg)
         scheduler = make_scheduler(optimizer, cfg)
         step = load_checkpoint(checkpoint, rt, model, optimizer, scheduler, data_rng) if resume else 0
@@ -190,8 +221,9 @@ def train_vae(config_path: str | Path, data_dir: str | Path, out_dir: str | Path
                     scores = evaluate(model, normalizer, test_ds, cfg.val_batches, local_batch, cfg.window, rt.device)
                 log.log(step, scores, "val")
                 log.write(f"step {step} val: " + ", ".join(f"{k} {v:.4g}" for k, v in scores.items()))
+            train_mode(model, frozen)
 
-        model.train()
+        train_mode(model, frozen)
         t_start = time.perf_counter()
         while step < cfg.max_steps:
             batch = train_ds.sample_pairs(local_batch, cfg.window, data_rng, symmetric=model_cfg.symmetric)
