@@ -45,6 +45,7 @@ from .features import (
     recover_root,
 )
 from .kgca import fusion_layer
+from .kinematics import bone_vectors
 from .metrics import foot_steps
 from .rvq import ResidualVQ
 
@@ -75,6 +76,7 @@ class SRVAEConfig:
     position_lambda: float = 2.0
     velocity_lambda: float = 0.0  # not in the paper's Eq. (3): L1 on frame-to-frame joint displacements
     planted_foot_lambda: float = 0.0  # not in the paper either: L1 on the steps of feet the target plants
+    direction_lambda: float = 0.0  # nor this: 1 − cos between predicted and target bone directions (MRO keeps them)
     symmetric: bool = False
     motion_dim: int = MOTION_DIM
     skeleton_dim: int = SKELETON_DIM
@@ -328,10 +330,26 @@ def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, 
     vel_err = pos_err[:, 1:] - pos_err[:, :-1]  # (B, T−1, J, 3) error of the per-frame displacements
     positions, velocities = _joint_mean(pos_err.abs(), joint_mask), _joint_mean(vel_err.abs(), joint_mask)
     planted_feet = _planted_foot_slide(pred_pos, true_pos)
+    directions = _bone_direction_error(pred_pos, true_pos, joint_mask)
     total = (features + config.commit_beta * out.commit_loss + config.position_lambda * positions
-             + config.velocity_lambda * velocities + config.planted_foot_lambda * planted_feet)  # fmt: skip
+             + config.velocity_lambda * velocities + config.planted_foot_lambda * planted_feet
+             + config.direction_lambda * directions)  # fmt: skip
     return {"loss": total, "features": features, "commit": out.commit_loss, "positions": positions,
-            "velocities": velocities, "planted_feet": planted_feet}  # fmt: skip
+            "velocities": velocities, "planted_feet": planted_feet, "directions": directions}  # fmt: skip
+
+
+def _bone_direction_error(
+    pred_pos: torch.Tensor, true_pos: torch.Tensor, joint_mask: torch.Tensor | None
+) -> torch.Tensor:
+    """Mean 1 − cos between predicted and target bone vectors (parent → joint) over the bones present, from
+    positions (B, T, J, 3). Every bone counts the same, however short: MRO keeps each predicted direction, and a
+    2 cm error on a 5 cm pelvis-to-hip bone turns the whole leg, yet costs little in the position terms."""
+    cos = F.cosine_similarity(bone_vectors(pred_pos)[..., 1:, :], bone_vectors(true_pos)[..., 1:, :], dim=-1, eps=1e-6)
+    error = 1.0 - cos  # (B, T, J − 1)
+    if joint_mask is None:
+        return error.mean()
+    weight = joint_mask[:, None, 1:].to(error.dtype).expand(error.shape)
+    return (error * weight).sum() / weight.sum().clamp_min(1.0)
 
 
 def _loss_positions(pred: torch.Tensor, true: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

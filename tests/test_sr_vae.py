@@ -364,3 +364,28 @@ def test_position_terms_grow_with_a_spurious_spin_instead_of_forgiving_a_full_tu
     costs = [position_terms(t) for t in (0.0, 0.25, 0.5, 0.75, 1.0)]
     assert costs[0] == pytest.approx(0.0, abs=1e-6)
     assert all(a < b for a, b in pairwise(costs)), costs
+
+
+def test_direction_term_counts_a_turned_short_bone_like_a_long_one_and_ignores_scale():
+    """The bone-direction term is blind to a uniformly scaled body (MRO rescales it exactly) and charges a
+    90° turn of the 7 cm pelvis-to-hip bone as much as the same turn of the 40 cm thigh."""
+    from omniskel.model.features import ANCESTORS, canonical_offsets
+    from omniskel.model.skeleton import JOINT_NAMES, PARENTS, presets
+    from omniskel.model.sr_vae import _bone_direction_error
+
+    lengths = torch.as_tensor(presets()["default"].bone_lengths, dtype=torch.float32)
+    rest = (ANCESTORS @ canonical_offsets(lengths))[None, None]  # (1, 1, 22, 3)
+
+    def turned(joint: str) -> torch.Tensor:
+        """The pose with bone parent → `joint` turned 90° about z; the joint's subtree moves with it."""
+        j = JOINT_NAMES.index(joint)
+        bone = rest[..., j, :] - rest[..., PARENTS[j], :]
+        shift = torch.stack((-bone[..., 1], bone[..., 0], bone[..., 2]), -1) - bone  # rotate (x, y) by 90°
+        subtree = ANCESTORS[:, j] > 0  # joints whose root path uses bone j
+        return rest + shift[..., None, :] * subtree[:, None]
+
+    assert float(_bone_direction_error(rest, rest, None)) == pytest.approx(0.0, abs=1e-6)
+    assert float(_bone_direction_error(1.5 * rest, rest, None)) == pytest.approx(0.0, abs=1e-6)
+    hip, thigh = turned("left_hip"), turned("left_knee")
+    assert float(_bone_direction_error(hip, rest, None)) == pytest.approx(1 / 21, abs=1e-5)
+    assert float(_bone_direction_error(thigh, rest, None)) == pytest.approx(1 / 21, abs=1e-5)
