@@ -42,6 +42,7 @@ from .skeleton import CHILDREN, DEPTHS, FACING_JOINTS, FOOT_JOINTS, JOINT_NAMES,
 TOPO, ROOT, RIC, ROT, VEL, CONTACT = slice(0, 4), slice(4, 8), slice(8, 11), slice(11, 17), slice(17, 20), slice(20, 21)
 MOTION_DIM = 21
 SKELETON_DIM = 11
+SKELETON_LENGTH = 7  # the bone-length entry of the skeleton features
 FEATURE_GROUPS = {"topo": TOPO, "root": ROOT, "ric": RIC, "rot": ROT, "vel": VEL, "contact": CONTACT}
 CONTACT_THRESHOLD = 0.002  # squared displacement per frame (m²), HumanML3D's value
 FACING_SMOOTH_SIGMA = 20.0  # frames; HumanML3D smooths the facing direction with this Gaussian

@@ -38,6 +38,7 @@ from .features import (
     RIC,
     ROOT,
     SKELETON_DIM,
+    SKELETON_LENGTH,
     Normalizer,
     applicable_mask,
     place_body,
@@ -48,6 +49,7 @@ from .kgca import fusion_layer
 from .kinematics import bone_vectors
 from .metrics import foot_steps
 from .rvq import ResidualVQ
+from .skeleton import NUM_JOINTS
 
 
 @dataclass
@@ -77,6 +79,10 @@ class SRVAEConfig:
     velocity_lambda: float = 0.0  # not in the paper's Eq. (3): L1 on frame-to-frame joint displacements
     planted_foot_lambda: float = 0.0  # not in the paper either: L1 on the steps of feet the target plants
     direction_lambda: float = 0.0  # nor this: 1 − cos between predicted and target bone directions (MRO keeps them)
+    # Not in the paper: the decoder adds a linear map of all 22 target bone lengths to every joint. The root's
+    # own skeleton features are zeros, and with 2 K-GCA stages it sees 2 hops (hips, thighs), not the shins, so
+    # the small decoder's root height followed the target's at slope 0.33 (runs of 2026-12-16).
+    whole_skeleton: bool = False
     symmetric: bool = False
     motion_dim: int = MOTION_DIM
     skeleton_dim: int = SKELETON_DIM
@@ -177,6 +183,10 @@ class Decoder(nn.Module):
         self.temporal = nn.Sequential(*blocks)
         self.expand_latent = nn.Linear(C, d)  # W_h
         self.expand_skel = nn.Linear(cfg.skeleton_dim, d)  # W_s: the target joint's identity and bones
+        self.expand_body = nn.Linear(NUM_JOINTS, d) if cfg.whole_skeleton else None  # all bone lengths
+        if self.expand_body is not None:  # zero: a decoder trained without it starts unchanged (--init-from)
+            nn.init.zeros_(self.expand_body.weight)
+            nn.init.zeros_(self.expand_body.bias)
         self.fusion = nn.ModuleList(
             fusion_layer(d, cfg.skeleton_dim, cfg.use_kgca, cfg.kgca_heads, cfg.kgca_head_dim)
             for _ in range(cfg.decoder_stages)
@@ -188,6 +198,8 @@ class Decoder(nn.Module):
         """latent (B, N, code_dim), skel (B, J, 11) target → features (B, 4N, J, 21)."""
         h = self.temporal(latent.transpose(1, 2)).transpose(1, 2)  # (B, 4N, C)
         x = self.expand_latent(h)[:, :, None, :] + self.expand_skel(skel)[:, None, :, :]  # (B, 4N, J, d)
+        if self.expand_body is not None:
+            x = x + self.expand_body(skel[..., SKELETON_LENGTH])[:, None, None, :]  # (B, 1, 1, d) to every joint
         for fusion, stage in zip(self.fusion, self.stages):
             x = stage(fusion(x, skel, joint_mask))
         return self.out(x)

@@ -389,3 +389,30 @@ def test_direction_term_counts_a_turned_short_bone_like_a_long_one_and_ignores_s
     hip, thigh = turned("left_hip"), turned("left_knee")
     assert float(_bone_direction_error(hip, rest, None)) == pytest.approx(1 / 21, abs=1e-5)
     assert float(_bone_direction_error(thigh, rest, None)) == pytest.approx(1 / 21, abs=1e-5)
+
+
+def test_whole_skeleton_lets_the_root_see_the_shins():
+    """K-GCA reaches one kinematic hop per decoder stage, so with 1 stage the root's output cannot depend on the
+    shin length; `whole_skeleton` adds all bone lengths to every joint, and it starts as a no-op (zero init)."""
+    from omniskel.model.features import skeleton_features
+    from omniskel.model.skeleton import JOINT_NAMES, presets
+
+    torch.manual_seed(0)
+    lengths = torch.as_tensor(presets()["default"].bone_lengths, dtype=torch.float32)
+    longer_shins = lengths.clone()
+    longer_shins[[JOINT_NAMES.index("left_ankle"), JOINT_NAMES.index("right_ankle")]] *= 1.3
+    codes = torch.randint(0, 8, (1, 4, 2))
+
+    def root_change(model: SRVAE) -> float:
+        model.eval()
+        a = model.decode(codes, skeleton_features(lengths)[None])[..., 0, :]
+        b = model.decode(codes, skeleton_features(longer_shins)[None])[..., 0, :]
+        return float((a - b).abs().max())
+
+    plain = SRVAE(tiny_config(num_codes=8, num_quantizers=2, decoder_stages=1))
+    whole = SRVAE(tiny_config(num_codes=8, num_quantizers=2, decoder_stages=1, whole_skeleton=True))
+    missing, _ = whole.load_state_dict(plain.state_dict(), strict=False)
+    assert sorted(missing) == ["decoder.expand_body.bias", "decoder.expand_body.weight"]
+    assert root_change(plain) == 0.0 and root_change(whole) == 0.0  # zero-initialised: the same decoder
+    torch.nn.init.normal_(whole.decoder.expand_body.weight)  # as training would move it
+    assert root_change(whole) > 1e-3

@@ -295,13 +295,19 @@ def run_checkpoint(out_dir: Path, resume: bool, init_from: str | Path | None) ->
 def warm_start(model: nn.Module, weights: str | Path, rt: Runtime) -> None:
     """Start a new run from trained weights (`--init-from`: a checkpoint directory, or a .safetensors file
     such as a bundle's): the optimiser and schedule start fresh, so this continues training with a new
-    budget, unlike `--resume`, which continues one run exactly. The architecture must match."""
+    budget, unlike `--resume`, which continues one run exactly. The architecture must match, except for parts
+    the new config adds (listed when the run starts)."""
     weights = Path(weights)
     if weights.is_dir():
         weights = weights / "model.safetensors"
-    model.load_state_dict(load_file(str(weights), device=str(rt.device)))  # copies cast to the model's dtypes
+    # Parts the config adds (e.g. SR-VAE `whole_skeleton`) keep their own initialisation; anything else that
+    # does not match is an error.
+    missing, unexpected = model.load_state_dict(load_file(str(weights), device=str(rt.device)), strict=False)
+    if unexpected:
+        raise ValueError(f"init-from {weights}: weights the model does not have: {', '.join(unexpected)}")
     if rt.is_main:
-        print(f"init-from: weights of {weights}")
+        added = f"; new in this config, as initialised: {', '.join(missing)}" if missing else ""
+        print(f"init-from: weights of {weights}{added}")
 
 
 # ---- logging ----
