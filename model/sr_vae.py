@@ -104,6 +104,14 @@ class SRVAEConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def tokenizer_fields(self) -> dict:
+        """The fields that shape the encoder and the codebooks, hence the tokens. Loss weights and decoder-only
+        options are left out: a decoder retrained with `train.frozen` keeps the tokens of the original."""
+        decoder_only = {"decoder_stages", "whole_skeleton"}
+        return {
+            k: v for k, v in self.to_dict().items() if not k.endswith(("_lambda", "_beta")) and k not in decoder_only
+        }
+
 
 class ResConv1D(nn.Module):
     """MoMask's residual block on (N, C, T): act → conv k3 (dilated) → act → conv k1 → dropout → + x."""
@@ -302,9 +310,10 @@ def weights_state(module: nn.Module, dtype: torch.dtype = torch.float32) -> dict
 def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, config: SRVAEConfig,
                 joint_mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:  # fmt: skip
     """Eq. (3): L1 on the applicable target features (squared error on contacts) + β·commitment + λ·L1 on joint
-    positions, plus two terms of our own: λ_vel·L1 on the joints' frame-to-frame displacements (a velocity
-    term as MoMask's VQ-VAE has) and λ_foot·L1 on the horizontal steps of the predicted feet wherever the
-    target's foot is planted (grounded and not sliding, by the skating metric's own thresholds).
+    positions, plus three terms of our own: λ_vel·L1 on the joints' frame-to-frame displacements (a velocity
+    term as MoMask's VQ-VAE has), λ_foot·L1 on the horizontal steps of the predicted feet wherever the
+    target's foot is planted (grounded and not sliding, by the skating metric's own thresholds), and
+    λ_dir·(1 − cos) between predicted and target bone directions (`_bone_direction_error`).
 
     Why: without the velocity term the recovered positions were right on average but their per-frame
     displacements were nearly noise (L1 error 8.7 mm/frame against a true mean of 10.0 on the bundle of

@@ -416,3 +416,15 @@ def test_whole_skeleton_lets_the_root_see_the_shins():
     assert root_change(plain) == 0.0 and root_change(whole) == 0.0  # zero-initialised: the same decoder
     torch.nn.init.normal_(whole.decoder.expand_body.weight)  # as training would move it
     assert root_change(whole) > 1e-3
+
+
+def test_tokenizer_fields_ignore_loss_weights_and_decoder_options_only():
+    """Bundling checks the transformers' SR-VAE by these fields: a decoder retrained with other loss weights or
+    `whole_skeleton` keeps the tokens, another codebook size or encoder width does not."""
+    base = tiny_config()
+    assert (
+        tiny_config(direction_lambda=1.0, velocity_lambda=5.0, whole_skeleton=True, decoder_stages=3).tokenizer_fields()
+        == base.tokenizer_fields()
+    )
+    assert tiny_config(num_codes=base.num_codes * 2).tokenizer_fields() != base.tokenizer_fields()
+    assert tiny_config(width=base.width * 2).tokenizer_fields() != base.tokenizer_fields()

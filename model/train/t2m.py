@@ -219,7 +219,7 @@ def build_bundle(vae_dir: str | Path, mask_dir: str | Path, res_dir: str | Path,
     for kind, cfg in configs.items():
         if cfg.get("kind") != kind:
             raise ValueError(f"{dirs[kind]} holds a {cfg.get('kind')!r} checkpoint, not {kind!r}")
-        if cfg["vae_config"] != vae.config.to_dict():
+        if SRVAEConfig.from_dict(cfg["vae_config"]).tokenizer_fields() != vae.config.tokenizer_fields():
             raise ValueError(f"{dirs[kind]} was trained on tokens of another SR-VAE than {vae_dir}")
         if cfg["text_encoder"] != configs["mask"]["text_encoder"]:
             raise ValueError("the three checkpoints use different text encoders")
