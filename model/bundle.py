@@ -23,9 +23,9 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import yaml
 from safetensors.torch import load_file, save_file
 
+from .config import read_config
 from .features import MOTION_DIM, Normalizer
 from .length_estimator import LengthEstimator
 from .mask_transformer import MaskTransformer
@@ -74,7 +74,7 @@ class T2MConfig:
         """A config file, or a size name from configs/t2m/ (tiny, small, paper)."""
         if str(path) in SIZES:
             path = CONFIG_DIR / "t2m" / f"{path}.yaml"
-        return cls.from_dict(yaml.safe_load(Path(path).read_text()) or {})
+        return cls.from_dict(read_config(path))
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -27,11 +27,10 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-import yaml
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from .config import dataclass_from_dict
+from .config import dataclass_from_dict, read_config
 from .features import (
     CONTACT,
     MOTION_DIM,
@@ -98,7 +97,7 @@ class SRVAEConfig:
     @classmethod
     def from_yaml(cls, path: str | Path) -> SRVAEConfig:
         """From a YAML file: its `model:` section (configs/vae/*.yaml), or the whole file if it has none."""
-        data = yaml.safe_load(Path(path).read_text()) or {}
+        data = read_config(path)
         return cls.from_dict(data.get("model", data))
 
     def to_dict(self) -> dict:

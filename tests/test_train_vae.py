@@ -45,6 +45,23 @@ def test_train_config_rejects_unknown_fields():
         TrainConfig.from_dict({"batchsize": 3})
 
 
+def test_a_config_overrides_single_keys_of_its_base(tmp_path):
+    """`base:` merges section by section: the file's keys win, the base's others stay; a loop is an error.
+    configs/vae/small_decoder.yaml is small.yaml with a frozen tokenizer and a short schedule."""
+    from omniskel.model.config import read_config
+
+    decoder = read_config(ROOT / "configs" / "vae" / "small_decoder.yaml")
+    small = read_config(ROOT / "configs" / "vae" / "small.yaml")
+    assert decoder["model"] == small["model"]
+    assert decoder["train"] == {**small["train"], "frozen": ["encoder", "quantizer"], "max_steps": 3500,
+                                "lr_milestones": [3000], "warmup_steps": 100, "lr": 1.0e-4}  # fmt: skip
+    assert TrainConfig.from_yaml(ROOT / "configs" / "vae" / "small_decoder.yaml").frozen == ["encoder", "quantizer"]
+    (tmp_path / "a.yaml").write_text("base: b.yaml\ntrain: {lr: 1}\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\n")
+    with pytest.raises(ValueError, match="loops back"):
+        read_config(tmp_path / "a.yaml")
+
+
 def _weights(run: Path) -> dict[str, torch.Tensor]:
     return load_file(str(run / "checkpoint" / "model.safetensors"))
 

@@ -18,6 +18,8 @@ model:
   commit_beta: 0.02
   position_lambda: 2.0
   velocity_lambda: 20.0  # not in the paper: see sr_vae_loss (per-frame displacement error was ~ the signal)
+  direction_lambda: 1.0  # not in the paper: bone directions, which MRO keeps, weighted alike however short
+  whole_skeleton: true   # not in the paper: every decoder joint sees all bone lengths (see SRVAEConfig)
   # planted_foot_lambda (not in the paper either) is 0 here. 20 was tried (8,000 more steps, lr 1e-4, × 0.1 from
   # 6,500): generated skating 0.47 → 0.27, but R-precision top-3 0.60 → 0.52 and FID 1.04 → 1.31, so the
   # bundle kept the run without it (models/default/MODEL_CARD.md, "Tried and not shipped").

@@ -27,12 +27,11 @@ from typing import Any
 import numpy as np
 import torch
 import torch.distributed as dist
-import yaml
 from safetensors.torch import load_file, save_file
 from torch import nn
 from tqdm import tqdm
 
-from ..config import dataclass_from_dict
+from ..config import dataclass_from_dict, read_config
 from ..features import Normalizer
 
 CHECKPOINT = "checkpoint"
@@ -70,8 +69,7 @@ class TrainConfig:
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> TrainConfig:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-        return cls.from_dict(data.get("train", {}))
+        return cls.from_dict(read_config(path).get("train", {}))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

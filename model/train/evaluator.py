@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 from safetensors.torch import load_file, save_file
 
+from ..config import read_config
 from ..dataset.loader import SkeleMotion
 from ..evaluator import Evaluator, EvaluatorConfig, evaluator_features
 from ..metrics import r_precision
@@ -92,7 +92,7 @@ def retrieval_report(model: Evaluator, encoder: TextEncoder, motions: MotionSet,
 
 def train_evaluator(config_path: str | Path, data_dir: str | Path, out_dir: str | Path, text_encoder: TextEncoder | None = None,
                     max_steps: int | None = None) -> Path:  # fmt: skip
-    raw = yaml.safe_load(Path(config_path).read_text())
+    raw = read_config(config_path)
     cfg = TrainConfig.from_dict(raw.get("train", {}))
     if max_steps is not None:
         cfg.max_steps = max_steps
