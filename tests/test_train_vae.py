@@ -177,6 +177,19 @@ def test_evaluate_checkpoint_reports_all_metrics(tiny_dataset, tmp_path):
         evaluate_checkpoint(checkpoint, tiny_dataset, "test", 1, 4, 16, target_preset="giraffe")
 
 
+def test_extra_turn_flags_a_spin_the_target_does_not_have():
+    """A decoded window that turns a full extra turn counts; matching the target's own turning does not."""
+    from omniskel.model.features import MOTION_DIM, ROOT
+    from omniskel.model.train.vae import extra_turn
+
+    target = torch.zeros(3, 32, 22, MOTION_DIM)
+    target[2, :, 0, ROOT.start] = 0.5 * (torch.pi / 32)  # a half turn over the window, in the data itself
+    pred = target.clone()
+    pred[0, 8:24, 0, ROOT.start] = -torch.pi / 16  # a full spin in 16 frames where the target stands
+    pred[1, 8:24, 0, ROOT.start] = 0.2 * torch.pi / 16  # a fifth of a turn: an error, not a spin
+    assert extra_turn(pred, target).tolist() == [1.0, 0.0, 0.0]
+
+
 def test_memory_estimate_is_linear_in_batch():
     cfg = SRVAEConfig.from_yaml(TINY)
     small, large = estimate_memory(cfg, batch=8, window=16), estimate_memory(cfg, batch=16, window=16)
