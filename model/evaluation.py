@@ -38,16 +38,8 @@ import yaml
 from .bundle import CONFIG_DIR
 from .dataset.loader import PairBatch, SkeleMotion
 from .evaluator import DEFAULT_EVALUATOR, evaluator_features
-from .features import (
-    ROOT,
-    ROT,
-    canonical_offsets,
-    motion_features,
-    positions_from_features,
-    recover_root,
-    skeleton_features,
-)
-from .kinematics import forward_kinematics, matrix_to_quat, quat_conj, quat_mul, repose, rot6d_to_matrix
+from .features import motion_features, positions_from_features, skeleton_features
+from .kinematics import repose
 from .metrics import (
     diversity,
     fid,
@@ -61,7 +53,7 @@ from .metrics import (
     r_precision,
     skeleton_error_mm,
 )
-from .mro import motion_restoration, restore
+from .mro import SERVED_ROTATION_WEIGHT, motion_restoration, restore, rotation_restoration
 from .skeleton import Skeleton, resolve_skeleton
 from .sr_vae import SRVAE
 from .text_encoder import CachedTextEncoder, build_text_encoder
@@ -86,7 +78,7 @@ RESTORATIONS = (
     "position-based (no MRO)",
     "rotation-based restoration",
     "MRO",
-    "served: MRO + floor contact",
+    "served: mro.restore",
 )
 AFTER_MRO = tuple(f", {name}" for name in RESTORATIONS[2:])  # row-key endings of the restorations that run MRO
 
@@ -163,20 +155,6 @@ class Judge:
 
     def describe(self) -> dict[str, Any]:
         return {"label": LABEL, "directory": str(self.directory), "own_quality": self.report}
-
-
-def rotation_restoration(features: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
-    """Rotation-based restoration (Table 1's baseline): forward kinematics of the decoded 6D local rotations
-    on the target rig (the canonical T-pose of `lengths`, which the rotation features refer to) from the
-    decoded root trajectory. Bone lengths are exact by construction; errors of the rotations accumulate
-    down each chain, which is where its jitter comes from.
-
-    features: (..., T, 22, 21) denormalised decoder output; lengths (..., 22) → positions (..., T, 22, 3)."""
-    facing, root = recover_root(features[..., 0, ROOT])  # (..., T, 4), (..., T, 3)
-    local = matrix_to_quat(rot6d_to_matrix(features[..., ROT]))  # (..., T, 22, 4)
-    # the root's rotation is stored relative to its facing frame (features.motion_features)
-    local = torch.cat((quat_mul(quat_conj(facing), local[..., 0, :])[..., None, :], local[..., 1:, :]), dim=-2)
-    return forward_kinematics(local, canonical_offsets(lengths.to(features))[..., None, :, :], root)
 
 
 # ---- sampling the evaluation clips (shared by every row of one repeat, so rows are comparable) ----
@@ -268,7 +246,8 @@ def _vae_dir(path: str | Path) -> Path:
 
 
 @torch.no_grad()
-def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], device: torch.device) -> dict[str, list]:
+def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], device: torch.device,
+                rotation_weight: float = SERVED_ROTATION_WEIGHT) -> dict[str, list]:  # fmt: skip
     """Ground truth and the restorations of every clip, each a list of (positions (F, 22, 3), lengths).
     Clips of equal length are encoded together (the networks are convolutional in time: no padding)."""
     out: dict[str, list] = {name: [None] * len(clips) for name in ("truth", *RESTORATIONS)}
@@ -289,13 +268,15 @@ def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], d
         truth = positions_from_features(normalizer.denormalize(x.target).cpu())
         lengths = x.lengths_tgt.cpu()
         position_based = positions_from_features(pred)
+        rotation_based = rotation_restoration(pred, lengths)
         rows = {
             "truth": truth,
             RESTORATIONS[0]: position_based,
-            RESTORATIONS[1]: rotation_restoration(pred, lengths),
+            RESTORATIONS[1]: rotation_based,
             RESTORATIONS[2]: motion_restoration(position_based, lengths),
-        }
-        rows[RESTORATIONS[3]] = restore(position_based, lengths)
+            RESTORATIONS[3]: restore(position_based, lengths, rotation_based=rotation_based,
+                                     rotation_weight=rotation_weight),
+        }  # fmt: skip
         for name, positions in rows.items():
             for k, i in enumerate(group):
                 out[name][i] = (positions[k], lengths[k])
@@ -373,8 +354,10 @@ def token_invariance(model: SRVAE, normalizer, ds: SkeleMotion, skeletons: dict[
 
 def eval_vae(bundle_or_vae_dir: str | Path, evaluator_dir: str | Path, data_dir: str | Path, split: str = "test",
              quick: bool = False, ablations: dict[str, str | Path] | None = None, protocol: Protocol | None = None,
-             paraphrases: str | Path = PARAPHRASES, seed: int = 0) -> dict[str, Any]:  # fmt: skip
-    """Table 1 analogue on `split` (see the module docstring); returns the JSON-able report."""
+             paraphrases: str | Path = PARAPHRASES, seed: int = 0,
+             rotation_weight: float = SERVED_ROTATION_WEIGHT) -> dict[str, Any]:  # fmt: skip
+    """Table 1 analogue on `split` (see the module docstring); returns the JSON-able report. `rotation_weight`:
+    the served row's share of rotation-based bone directions (`mro.restore`)."""
     started = time.perf_counter()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     judge = Judge(evaluator_dir)
@@ -390,7 +373,7 @@ def eval_vae(bundle_or_vae_dir: str | Path, evaluator_dir: str | Path, data_dir:
             clips = [c for b in sample_clips(ds, protocol, np.random.default_rng([seed, r]), setting, extra=1) for c in b]  # fmt: skip
             texts = judge.embed_texts([c.caption for c in clips])
             for name, (model, normalizer) in models.items():
-                rows = _reconstruct(model, normalizer, ds, clips, device)
+                rows = _reconstruct(model, normalizer, ds, clips, device, rotation_weight)
                 for row, scores in _reconstruction_metrics(judge, rows, texts, train_emb, protocol).items():
                     if row == "real" and name != "SR-VAE":
                         continue
@@ -407,6 +390,7 @@ def eval_vae(bundle_or_vae_dir: str | Path, evaluator_dir: str | Path, data_dir:
         "motions": len(ds),
         "evaluator": judge.describe(),
         "checkpoints": {k: str(v) for k, v in checkpoints.items()},
+        "rotation_weight": rotation_weight,
         "protocol": asdict(protocol),
         "settings": settings,
         "token_invariance": token_invariance(
@@ -514,10 +498,11 @@ def _t2m_repeat(generate: Generator, judge: Judge, ds: SkeleMotion, train_emb: t
 def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str | Path, split: str = "test",
              quick: bool = False, protocol: Protocol | None = None, paraphrases: str | Path | None = PARAPHRASES,
              seed: int = 0, generator: Generator | None = None, threads: int | None = None,
-             foot_lock: bool = False) -> dict[str, Any]:  # fmt: skip
+             foot_lock: bool = False, rotation_weight: float = SERVED_ROTATION_WEIGHT) -> dict[str, Any]:  # fmt: skip
     """Table 2 analogue on `split` (module docstring), plus the text-control check when `paraphrases` is given.
     `generator` replaces the bundle's pipeline (tests use an oracle that returns the real motions);
-    `foot_lock` True measures the bundle with foot locking after MRO (model/foot_contact.py)."""
+    `foot_lock` True measures the bundle with foot locking after MRO (model/foot_contact.py); `rotation_weight`
+    is the served restoration's share of rotation-based bone directions (`mro.restore`)."""
     started = time.perf_counter()
     judge = Judge(evaluator_dir)
     ds = SkeleMotion(data_dir, split)
@@ -526,7 +511,7 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
     if generator is None:
         from .pipeline import Pipeline
 
-        pipeline = Pipeline.from_bundle(bundle, threads=threads, foot_lock=foot_lock)
+        pipeline = Pipeline.from_bundle(bundle, threads=threads, foot_lock=foot_lock, rotation_weight=rotation_weight)
         generator, model_id, max_frames = pipeline_generator(pipeline), pipeline.model_id, pipeline.max_frames
     train_emb = _train_embeddings(judge, data_dir)
     settings = {}
@@ -547,6 +532,7 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
         "motions": len(ds),
         "model_id": model_id,
         "foot_lock": foot_lock,
+        "rotation_weight": rotation_weight,
         "evaluator": judge.describe(),
         "protocol": asdict(protocol),
         "settings": settings,
@@ -677,6 +663,9 @@ def render_markdown(report: dict[str, Any]) -> str:
         )
         + f". Evaluator's own test R-precision: {json.dumps(report['evaluator']['own_quality'].get('test', {}))}.",
     ]
+    if "rotation_weight" in report:
+        lines.append(f"Served restoration (`mro.restore`): rotation-based share of the bone directions "
+                     f"{report['rotation_weight']:g}.")  # fmt: skip
     for setting, rows in report["settings"].items():
         lines += ["", f"## {SETTING_TITLES[setting]}", ""]
         lines.append("| Method | " + " | ".join(h for _, h, _ in columns) + " |")
@@ -730,6 +719,8 @@ def _common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None, help="CPU threads (default: torch's)")
     parser.add_argument("--paraphrases", default=str(PARAPHRASES), help="prompts and skeletons (text control)")
+    parser.add_argument("--rotation-weight", type=float, default=SERVED_ROTATION_WEIGHT,
+                        help="served restoration's share of rotation-based bone directions (mro.restore)")  # fmt: skip
 
 
 def add_t2m_arguments(parser: argparse.ArgumentParser) -> None:
@@ -769,7 +760,7 @@ def run_t2m(args: argparse.Namespace) -> int:
     for i, split in enumerate(args.split):
         report = eval_t2m(args.bundle or DEFAULT_BUNDLE, args.evaluator, args.data, split, protocol=_protocol(args),
                           paraphrases=args.paraphrases if i == 0 else None, seed=args.seed, threads=args.threads,
-                          foot_lock=args.foot_lock)  # fmt: skip
+                          foot_lock=args.foot_lock, rotation_weight=args.rotation_weight)  # fmt: skip
         _finish(report, args.out)
     return 0
 
@@ -785,6 +776,7 @@ def run_vae(args: argparse.Namespace) -> int:
         ablations[name] = path
     for split in args.split:
         report = eval_vae(args.checkpoint, args.evaluator, args.data, split, protocol=_protocol(args),
-                          ablations=ablations, paraphrases=args.paraphrases, seed=args.seed)  # fmt: skip
+                          ablations=ablations, paraphrases=args.paraphrases, seed=args.seed,
+                          rotation_weight=args.rotation_weight)  # fmt: skip
         _finish(report, args.out)
     return 0

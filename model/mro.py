@@ -29,11 +29,21 @@ from functools import lru_cache
 import numpy as np
 import torch
 
+from .features import ROOT, ROT, canonical_offsets, recover_root
 from .foot_contact import keep_floor_contact
-from .kinematics import ANCESTORS, bone_vectors
+from .kinematics import (
+    ANCESTORS,
+    bone_vectors,
+    forward_kinematics,
+    matrix_to_quat,
+    quat_conj,
+    quat_mul,
+    rot6d_to_matrix,
+)
 from .skeleton import NUM_JOINTS, PARENTS, REST_DIRECTIONS
 
 DEGENERATE_EPS = 1e-6  # metres: a predicted bone shorter than this has no usable direction
+SERVED_ROTATION_WEIGHT = 0.0  # share of the rotation-based restoration in the served bone directions (`restore`)
 
 
 @lru_cache(maxsize=8)
@@ -91,14 +101,40 @@ def motion_restoration(
     return (bones.reshape(bones.shape[:-2] + (NUM_JOINTS * 3,)) @ to_positions).view(bones.shape)
 
 
+def rotation_restoration(features: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+    """Rotation-based restoration (Table 1's baseline): forward kinematics of the decoded 6D local rotations
+    on the target rig (the canonical T-pose of `lengths`, which the rotation features refer to) from the
+    decoded root trajectory. Bone lengths are exact by construction; errors of the rotations accumulate
+    down each chain, which is where its jitter comes from.
+
+    features: (..., T, 22, 21) denormalised decoder output; lengths (..., 22) → positions (..., T, 22, 3)."""
+    facing, root = recover_root(features[..., 0, ROOT])  # (..., T, 4), (..., T, 3)
+    local = matrix_to_quat(rot6d_to_matrix(features[..., ROT]))  # (..., T, 22, 4)
+    # the root's rotation is stored relative to its facing frame (features.motion_features)
+    local = torch.cat((quat_mul(quat_conj(facing), local[..., 0, :])[..., None, :], local[..., 1:, :]), dim=-2)
+    return forward_kinematics(local, canonical_offsets(lengths.to(features))[..., None, :, :], root)
+
+
 def restore(
-    predicted: torch.Tensor, lengths: torch.Tensor | np.ndarray, frames: list[int] | None = None
+    predicted: torch.Tensor,
+    lengths: torch.Tensor | np.ndarray,
+    frames: list[int] | None = None,
+    rotation_based: torch.Tensor | None = None,
+    rotation_weight: float = 0.0,
 ) -> torch.Tensor:
     """The served restoration: predicted positions (B, T, 22, 3) → MRO with `lengths` (B, 22) → feet back on
     the floor. `frames`: each clip's real frame count when the batch is padded in time (the floor offset sees
-    only real frames; padded frames get plain MRO)."""
+    only real frames; padded frames get plain MRO).
+
+    rotation_based (B, T, 22, 3), `rotation_restoration` of the same clips, with rotation_weight w > 0: every
+    bone takes the direction of (1 − w)·MRO + w·rotation-based (both already have the target lengths, so
+    their bone vectors mix as unit directions), then MRO again makes the lengths exact."""
     frames = frames if frames is not None else [predicted.shape[1]] * predicted.shape[0]
     positions = motion_restoration(predicted, lengths)
+    if rotation_weight > 0:
+        if rotation_based is None:
+            raise ValueError("rotation_weight > 0 needs the rotation-based restoration of the same clips")
+        positions = motion_restoration((1 - rotation_weight) * positions + rotation_weight * rotation_based, lengths)
     for k, f in enumerate(frames):
         positions[k, :f] = keep_floor_contact(positions[k, :f], predicted[k, :f])
     return positions

@@ -34,7 +34,7 @@ from .bundle import Bundle, load_bundle
 from .features import positions_from_features, skeleton_features
 from .foot_contact import lock_feet
 from .mask_transformer import cosine_schedule
-from .mro import restore
+from .mro import SERVED_ROTATION_WEIGHT, restore, rotation_restoration
 from .skeleton import NUM_JOINTS, Skeleton
 
 FPS = 20
@@ -264,14 +264,17 @@ class _Batch:
 
 class Pipeline:
     """Loaded model bundle + the batched generation function. Build with `Pipeline.from_bundle`.
-    Restoration is `mro.restore`: MRO, then the feet back on the floor where the decoder had them.
+    Restoration is `mro.restore`: MRO on bone directions mixed with the rotation-based restoration's
+    (`rotation_weight`, default `mro.SERVED_ROTATION_WEIGHT`), then the feet back on the floor where the decoder
+    had them.
     foot_lock True adds foot locking after that (model/foot_contact.py). It is off by default: on the bundled
     model it cuts foot skating but also the travel of locomotion, and the evaluator's R-precision with it."""
 
     def __init__(self, bundle: Bundle, device: str | torch.device | None = None, threads: int | None = None,
-                 foot_lock: bool = False):  # fmt: skip
+                 foot_lock: bool = False, rotation_weight: float = SERVED_ROTATION_WEIGHT):  # fmt: skip
         self.device = pick_device(device)
         self.foot_lock = foot_lock
+        self.rotation_weight = rotation_weight
         self.threads = configure_threads(threads) if self.device.type == "cpu" else torch.get_num_threads()
         self.bundle = bundle
         for module in (bundle.vae, bundle.mask, bundle.residual, bundle.length):
@@ -285,8 +288,9 @@ class Pipeline:
 
     @classmethod
     def from_bundle(cls, path: str | Path, device: str | None = None, threads: int | None = None,
-                    foot_lock: bool = False) -> Pipeline:  # fmt: skip
-        return cls(load_bundle(path, device=pick_device(device)), device=device, threads=threads, foot_lock=foot_lock)
+                    foot_lock: bool = False, rotation_weight: float = SERVED_ROTATION_WEIGHT) -> Pipeline:  # fmt: skip
+        return cls(load_bundle(path, device=pick_device(device)), device=device, threads=threads, foot_lock=foot_lock,
+                   rotation_weight=rotation_weight)  # fmt: skip
 
     def generate(
         self,
@@ -434,15 +438,18 @@ class Pipeline:
                 batch.features[k] = out[g, : batch.frames[k]]
 
     def _mro_stage(self, batch: _Batch) -> None:
-        """Joint positions from the features, `mro.restore` (MRO to the exact bone lengths, the feet back on
-        the floor), then foot locking (a horizontal shift per frame; lengths stay exact): vectorised over the
-        batch padded in time. `restore` sees each clip's real frames; locking is causal in time and padded
-        frames have no contacts, so the padding never reaches real frames."""
+        """Joint positions from the features, `mro.restore` (MRO to the exact bone lengths on directions mixed
+        with the rotation-based restoration's, the feet back on the floor), then foot locking (a horizontal
+        shift per frame; lengths stay exact): vectorised over the batch, each clip padded in time with its last
+        frame. `restore` sees each clip's real frames and locking is causal in time, so the padding never
+        reaches real frames."""
         longest = max(batch.frames)
         padded = torch.zeros((len(batch), longest) + batch.features[0].shape[1:], device=self.device)
         for k, f in enumerate(batch.features):
-            padded[k, : f.shape[0]] = f
-        positions = restore(positions_from_features(padded), batch.bone_lengths, batch.frames)
+            padded[k, : f.shape[0]], padded[k, f.shape[0] :] = f, f[-1]
+        rotation_based = rotation_restoration(padded, batch.bone_lengths) if self.rotation_weight > 0 else None
+        positions = restore(positions_from_features(padded), batch.bone_lengths, batch.frames, rotation_based,
+                            self.rotation_weight)  # fmt: skip
         if self.foot_lock:
             positions = lock_feet(positions, padded)
         batch.positions = [positions[k, :f] for k, f in enumerate(batch.frames)]

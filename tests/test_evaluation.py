@@ -8,13 +8,10 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from omniskel.model import evaluation as ev
 from omniskel.model.bundle import make_random_bundle
 from omniskel.model.dataset.loader import SkeleMotion
-from omniskel.model.features import motion_features, positions_from_features
-from omniskel.model.metrics import mpjpe, skeleton_error_mm
 from omniskel.model.text_encoder import HashTextEncoder
 from omniskel.model.train.evaluator import train_evaluator
 
@@ -59,20 +56,6 @@ def test_clips_follow_the_momask_lengths(tiny_dataset):
             assert c.caption in ds.motions[c.motion]["captions"]
             if setting == "canonical":
                 assert c.sequence == seqs[0]
-
-
-def test_rotation_restoration_rebuilds_real_motion(tiny_dataset):
-    """On real features the rotation-based restoration gives back the motion (mm-level) with exact bones."""
-    ds = SkeleMotion(tiny_dataset, "test")
-    for m in range(len(ds)):
-        positions, lengths = ds.sequence(int(ds.sequences_of[m][-1]))  # a random (non-corpus) skeleton
-        positions, lengths = torch.from_numpy(positions).double()[None], torch.from_numpy(lengths).double()[None]
-        features = motion_features(positions, lengths)
-        restored = ev.rotation_restoration(features, lengths)
-        assert float(mpjpe(restored, positions_from_features(features))) < 0.005
-        assert float(skeleton_error_mm(restored, lengths)) < 1e-6
-        # the root rotation's facing-frame encoding is undone: a wrong heading would move every joint
-        assert float((restored - positions_from_features(features)).norm(dim=-1).max()) < 0.02
 
 
 def test_oracle_generator_reproduces_the_real_rows(tiny_dataset, evaluator_dir):

@@ -9,8 +9,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from omniskel.model.bench_mro import run_mro_benchmark
+from omniskel.model.dataset.loader import SkeleMotion
+from omniskel.model.features import motion_features, positions_from_features
 from omniskel.model.kinematics import bone_vectors, rebuild_from_directions
-from omniskel.model.mro import DEGENERATE_EPS, motion_restoration
+from omniskel.model.metrics import mpjpe, skeleton_error_mm
+from omniskel.model.mro import DEGENERATE_EPS, motion_restoration, restore, rotation_restoration
 from omniskel.model.skeleton import BONE_NAMES, PARENTS, REST_DIRECTIONS, presets, resolve_skeleton
 
 PRESET_NAMES = sorted(presets())
@@ -203,7 +206,6 @@ def test_benchmark_runs_and_reports():
 def test_served_restore_exact_lengths_feet_on_the_floor_and_padding_never_leaks():
     """mro.restore on a noisy pose sequence whose feet touch the floor: exact bone lengths, the lowest foot back
     on the floor, and a clip padded with garbage frames restores its real frames exactly as the clip alone."""
-    from omniskel.model.mro import restore
     from omniskel.model.skeleton import FOOT_JOINTS
 
     torch.manual_seed(0)
@@ -219,3 +221,46 @@ def test_served_restore_exact_lengths_feet_on_the_floor_and_padding_never_leaks(
     assert float(gap.median().abs()) < 1e-6 and float(motion_restoration(noisy, lengths[None])[..., 1].min()) > 0.02
     padded = torch.cat([noisy, torch.full((1, 10, 22, 3), 5.0)], dim=1)
     assert torch.allclose(restore(padded, lengths[None], frames=[40])[:, :40], served, atol=1e-6)
+
+
+def test_rotation_restoration_rebuilds_real_motion(tiny_dataset):
+    """On real features the rotation-based restoration gives back the motion (mm-level) with exact bones."""
+    ds = SkeleMotion(tiny_dataset, "test")
+    for m in range(len(ds)):
+        positions, lengths = ds.sequence(int(ds.sequences_of[m][-1]))  # a random (non-corpus) skeleton
+        positions, lengths = torch.from_numpy(positions).double()[None], torch.from_numpy(lengths).double()[None]
+        features = motion_features(positions, lengths)
+        restored = rotation_restoration(features, lengths)
+        assert float(mpjpe(restored, positions_from_features(features))) < 0.005
+        assert float(skeleton_error_mm(restored, lengths)) < 1e-6
+        # the root rotation's facing-frame encoding is undone: a wrong heading would move every joint
+        assert float((restored - positions_from_features(features)).norm(dim=-1).max()) < 0.02
+
+
+def test_served_restore_blends_bone_directions_with_the_rotation_based_restoration():
+    """rotation_weight w mixes the two restorations' unit bone directions: w = 0 is plain `restore`, w = 1 takes
+    the rotation-based directions, w = ½ bisects them; bone lengths stay exact and the weight needs its input."""
+    torch.manual_seed(1)
+    lengths = torch.from_numpy(presets()["tall_adult"].bone_lengths).float()[None]
+    rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths[0], torch.tensor([0, 1.0, 0]))
+    predicted = (rest + 0.02 * torch.randn(30, 22, 3))[None]  # (1, 30, 22, 3)
+    rotated = motion_restoration((rest + 0.05 * torch.randn(30, 22, 3))[None], lengths)  # (1, 30, 22, 3)
+
+    def directions(p):
+        v = bone_vectors(p)[..., 1:, :]
+        return v / v.norm(dim=-1, keepdim=True)
+
+    assert torch.allclose(restore(predicted, lengths, rotation_based=rotated, rotation_weight=0.0),
+                          restore(predicted, lengths), atol=1e-6)  # fmt: skip
+    for w in (0.5, 1.0):
+        out = restore(predicted, lengths, rotation_based=rotated, rotation_weight=w)
+        bones = bone_vectors(out).norm(dim=-1)[..., 1:]
+        assert torch.allclose(bones, lengths[:, None, 1:].expand_as(bones), atol=1e-5)
+        to_rot = (directions(out) * directions(rotated)).sum(-1)
+        to_mro = (directions(out) * directions(motion_restoration(predicted, lengths))).sum(-1)
+        if w == 1.0:
+            assert float(to_rot.min()) > 1 - 1e-5
+        else:
+            assert torch.allclose(to_rot, to_mro, atol=1e-4)
+    with pytest.raises(ValueError, match="rotation-based"):
+        restore(predicted, lengths, rotation_weight=0.5)

@@ -84,6 +84,23 @@ def test_feet_meet_the_floor_where_the_decoder_had_them(pipe):
         assert abs(float(gap.median())) < 1e-5, float(gap.median())
 
 
+@pytest.mark.parametrize("weight", [0.0, 0.5, 1.0])
+def test_restoration_with_rotation_based_directions_is_exact_and_batch_safe(pipe, weight):
+    """Any share of rotation-based bone directions keeps the bone lengths exact, and a clip padded in a batch
+    of longer ones restores as it does alone."""
+    blended = Pipeline(pipe.bundle, device="cpu", rotation_weight=weight)
+    reqs = [
+        GenerationRequest("walk forward", s, d, 7 + i) for i, (s, d) in enumerate(zip(skeletons(), [0.5, 3.0, 9.8]))
+    ]
+    for req, together in zip(reqs, blended.generate(reqs)):
+        bones = np.linalg.norm(together.positions[:, 1:] - together.positions[:, list(PARENTS[1:])], axis=-1)
+        atol = 4e-7 * max(1.0, float(np.abs(together.positions).max()))
+        np.testing.assert_allclose(
+            bones, np.broadcast_to(req.skeleton.bone_lengths[1:], bones.shape), atol=atol, rtol=0
+        )
+        np.testing.assert_allclose(blended.generate([req])[0].positions, together.positions, atol=1e-3, rtol=1e-4)
+
+
 def test_seeds_survive_batching(pipe):
     """Each request alone vs. in a batch of 16 mixed ones (lengths, steps, guidance, top-k, skeletons).
 
