@@ -54,7 +54,7 @@ from .metrics import (
     skeleton_error_mm,
 )
 from .mro import SERVED_ROTATION_WEIGHT, motion_restoration, restore, rotation_restoration
-from .skeleton import Skeleton, resolve_skeleton
+from .skeleton import JOINT_NAMES, Skeleton, resolve_skeleton
 from .sr_vae import SRVAE
 from .text_encoder import CachedTextEncoder, build_text_encoder
 from .train.evaluator import MotionSet, embed_motions, load_evaluator
@@ -247,7 +247,7 @@ def _vae_dir(path: str | Path) -> Path:
 
 @torch.no_grad()
 def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], device: torch.device,
-                rotation_weight: float = SERVED_ROTATION_WEIGHT) -> dict[str, list]:  # fmt: skip
+                rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> dict[str, list]:  # fmt: skip
     """Ground truth and the restorations of every clip, each a list of (positions (F, 22, 3), lengths).
     Clips of equal length are encoded together (the networks are convolutional in time: no padding)."""
     out: dict[str, list] = {name: [None] * len(clips) for name in ("truth", *RESTORATIONS)}
@@ -355,7 +355,7 @@ def token_invariance(model: SRVAE, normalizer, ds: SkeleMotion, skeletons: dict[
 def eval_vae(bundle_or_vae_dir: str | Path, evaluator_dir: str | Path, data_dir: str | Path, split: str = "test",
              quick: bool = False, ablations: dict[str, str | Path] | None = None, protocol: Protocol | None = None,
              paraphrases: str | Path = PARAPHRASES, seed: int = 0,
-             rotation_weight: float = SERVED_ROTATION_WEIGHT) -> dict[str, Any]:  # fmt: skip
+             rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> dict[str, Any]:  # fmt: skip
     """Table 1 analogue on `split` (see the module docstring); returns the JSON-able report. `rotation_weight`:
     the served row's share of rotation-based bone directions (`mro.restore`)."""
     started = time.perf_counter()
@@ -390,7 +390,7 @@ def eval_vae(bundle_or_vae_dir: str | Path, evaluator_dir: str | Path, data_dir:
         "motions": len(ds),
         "evaluator": judge.describe(),
         "checkpoints": {k: str(v) for k, v in checkpoints.items()},
-        "rotation_weight": rotation_weight,
+        "rotation_weight": describe_rotation_weight(rotation_weight),
         "protocol": asdict(protocol),
         "settings": settings,
         "token_invariance": token_invariance(
@@ -498,7 +498,7 @@ def _t2m_repeat(generate: Generator, judge: Judge, ds: SkeleMotion, train_emb: t
 def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str | Path, split: str = "test",
              quick: bool = False, protocol: Protocol | None = None, paraphrases: str | Path | None = PARAPHRASES,
              seed: int = 0, generator: Generator | None = None, threads: int | None = None,
-             foot_lock: bool = False, rotation_weight: float = SERVED_ROTATION_WEIGHT) -> dict[str, Any]:  # fmt: skip
+             foot_lock: bool = False, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> dict[str, Any]:  # fmt: skip
     """Table 2 analogue on `split` (module docstring), plus the text-control check when `paraphrases` is given.
     `generator` replaces the bundle's pipeline (tests use an oracle that returns the real motions);
     `foot_lock` True measures the bundle with foot locking after MRO (model/foot_contact.py); `rotation_weight`
@@ -532,7 +532,7 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
         "motions": len(ds),
         "model_id": model_id,
         "foot_lock": foot_lock,
-        "rotation_weight": rotation_weight,
+        "rotation_weight": describe_rotation_weight(rotation_weight),
         "evaluator": judge.describe(),
         "protocol": asdict(protocol),
         "settings": settings,
@@ -664,8 +664,10 @@ def render_markdown(report: dict[str, Any]) -> str:
         + f". Evaluator's own test R-precision: {json.dumps(report['evaluator']['own_quality'].get('test', {}))}.",
     ]
     if "rotation_weight" in report:
-        lines.append(f"Served restoration (`mro.restore`): rotation-based share of the bone directions "
-                     f"{report['rotation_weight']:g}.")  # fmt: skip
+        weight = report["rotation_weight"]
+        share = ", ".join(f"{b} {w:g}" for b, w in weight.items()) if isinstance(weight, dict) else f"{weight:g}"
+        lines.append(f"Served restoration (`mro.restore`): share of rotation-based bone directions: {share or 'none'}"
+                     " (other bones: MRO).")  # fmt: skip
     for setting, rows in report["settings"].items():
         lines += ["", f"## {SETTING_TITLES[setting]}", ""]
         lines.append("| Method | " + " | ".join(h for _, h, _ in columns) + " |")
@@ -719,8 +721,9 @@ def _common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None, help="CPU threads (default: torch's)")
     parser.add_argument("--paraphrases", default=str(PARAPHRASES), help="prompts and skeletons (text control)")
-    parser.add_argument("--rotation-weight", type=float, default=SERVED_ROTATION_WEIGHT,
-                        help="served restoration's share of rotation-based bone directions (mro.restore)")  # fmt: skip
+    parser.add_argument("--rotation-weight", type=float, default=None,
+                        help="share of rotation-based bone directions on every bone (default: the served "
+                             "mro.SERVED_ROTATION_WEIGHT, 1 on the torso and girdle bones)")  # fmt: skip
 
 
 def add_t2m_arguments(parser: argparse.ArgumentParser) -> None:
@@ -735,6 +738,18 @@ def add_vae_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ablation", action="append", default=[], metavar="NAME=DIR",
                         help="an ablation checkpoint to add as rows; repeatable")  # fmt: skip
     _common_arguments(parser)
+
+
+def _rotation_weight(args: argparse.Namespace) -> float | torch.Tensor:
+    return SERVED_ROTATION_WEIGHT if args.rotation_weight is None else args.rotation_weight
+
+
+def describe_rotation_weight(weight: float | torch.Tensor) -> float | dict[str, float]:
+    """JSON form of a `restore` rotation weight: a number, or {bone: weight} for the bones above 0."""
+    weight = torch.as_tensor(weight, dtype=torch.float64)
+    if weight.dim() == 0:
+        return float(weight)
+    return {name: float(w) for name, w in zip(JOINT_NAMES, weight.tolist()) if w > 0}
 
 
 def _protocol(args: argparse.Namespace) -> Protocol:
@@ -760,7 +775,7 @@ def run_t2m(args: argparse.Namespace) -> int:
     for i, split in enumerate(args.split):
         report = eval_t2m(args.bundle or DEFAULT_BUNDLE, args.evaluator, args.data, split, protocol=_protocol(args),
                           paraphrases=args.paraphrases if i == 0 else None, seed=args.seed, threads=args.threads,
-                          foot_lock=args.foot_lock, rotation_weight=args.rotation_weight)  # fmt: skip
+                          foot_lock=args.foot_lock, rotation_weight=_rotation_weight(args))  # fmt: skip
         _finish(report, args.out)
     return 0
 
@@ -777,6 +792,6 @@ def run_vae(args: argparse.Namespace) -> int:
     for split in args.split:
         report = eval_vae(args.checkpoint, args.evaluator, args.data, split, protocol=_protocol(args),
                           ablations=ablations, paraphrases=args.paraphrases, seed=args.seed,
-                          rotation_weight=args.rotation_weight)  # fmt: skip
+                          rotation_weight=_rotation_weight(args))  # fmt: skip
         _finish(report, args.out)
     return 0

@@ -16,8 +16,9 @@ A bone whose predicted length is below `eps` (or NaN) has no direction; it takes
 direction (a forward fill over time), or, when there is none, the canonical T-pose rest direction. The
 root positions must be finite.
 
-`restore` is MRO as the service runs it: MRO, then `foot_contact.keep_floor_contact` (MRO's true leg
-lengths would otherwise leave the feet floating). No temporal filter: on the bundled SR-VAE (trained with a
+`restore` is MRO as the service runs it: MRO, with the bones of the torso and the two girdles taking their
+directions from the decoded rotations instead (`ROTATION_DIRECTION_BONES`; a deviation from the paper, measured
+there), then `foot_contact.keep_floor_contact` (MRO's true leg lengths would otherwise leave the feet floating). No temporal filter: on the bundled SR-VAE (trained with a
 velocity term) a σ = 1 frame Gaussian took the generated jitter to half the real motions' (30.8 against
 59.1 m/s³) and lowered R-precision (issue 7 notes).
 """
@@ -40,10 +41,32 @@ from .kinematics import (
     quat_mul,
     rot6d_to_matrix,
 )
-from .skeleton import NUM_JOINTS, PARENTS, REST_DIRECTIONS
+from .skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_DIRECTIONS
 
 DEGENERATE_EPS = 1e-6  # metres: a predicted bone shorter than this has no usable direction
-SERVED_ROTATION_WEIGHT = 0.0  # share of the rotation-based restoration in the served bone directions (`restore`)
+# The served restoration takes these bones' directions from the decoded rotations, the rest from the decoded
+# positions (MRO). They are the short bones of the torso and the two girdles: a few centimetres of position error
+# turns a 5–16 cm bone by tens of degrees, and MRO carries that down every limb. On train windows of the bundled
+# SR-VAE (runs of 2026-12-16) this kept the action on the asymmetric preset 0.25 → 0.93 and on the child 0.51 →
+# 0.94 at the same skating; rotation-based limbs instead slide (skating 0.25 → 0.40).
+ROTATION_DIRECTION_BONES = ("left_hip", "right_hip", "spine1", "spine2", "spine3", "neck", "head", "left_collar",
+                            "right_collar", "left_shoulder", "right_shoulder")  # fmt: skip
+
+
+def bone_weights(names: tuple[str, ...]) -> torch.Tensor:
+    """(22,) rotation weights for `restore`: 1 on the bones (named by their child joint) in `names`, else 0."""
+    unknown = sorted(set(names) - set(JOINT_NAMES[1:]))
+    if unknown:
+        raise ValueError(f"unknown bones: {', '.join(unknown)}")
+    return torch.tensor([float(name in names) for name in JOINT_NAMES])
+
+
+SERVED_ROTATION_WEIGHT = bone_weights(ROTATION_DIRECTION_BONES)
+
+
+def uses_rotations(rotation_weight: float | torch.Tensor) -> bool:
+    """Whether `restore` with this weight needs the rotation-based restoration."""
+    return bool((torch.as_tensor(rotation_weight) > 0).any())
 
 
 @lru_cache(maxsize=8)
@@ -120,21 +143,25 @@ def restore(
     lengths: torch.Tensor | np.ndarray,
     frames: list[int] | None = None,
     rotation_based: torch.Tensor | None = None,
-    rotation_weight: float = 0.0,
+    rotation_weight: float | torch.Tensor = 0.0,
 ) -> torch.Tensor:
     """The served restoration: predicted positions (B, T, 22, 3) → MRO with `lengths` (B, 22) → feet back on
     the floor. `frames`: each clip's real frame count when the batch is padded in time (the floor offset sees
     only real frames; padded frames get plain MRO).
 
-    rotation_based (B, T, 22, 3), `rotation_restoration` of the same clips, with rotation_weight w > 0: every
-    bone takes the direction of (1 − w)·MRO + w·rotation-based (both already have the target lengths, so
-    their bone vectors mix as unit directions), then MRO again makes the lengths exact."""
+    rotation_based (B, T, 22, 3), `rotation_restoration` of the same clips, with rotation_weight w (a number, or
+    one per bone, (22,): `SERVED_ROTATION_WEIGHT`): every bone takes the direction of (1 − w)·MRO +
+    w·rotation-based (both already have the target lengths, so their bone vectors mix as unit directions), then
+    MRO again makes the lengths exact."""
     frames = frames if frames is not None else [predicted.shape[1]] * predicted.shape[0]
     positions = motion_restoration(predicted, lengths)
-    if rotation_weight > 0:
+    if uses_rotations(rotation_weight):
         if rotation_based is None:
             raise ValueError("rotation_weight > 0 needs the rotation-based restoration of the same clips")
-        positions = motion_restoration((1 - rotation_weight) * positions + rotation_weight * rotation_based, lengths)
+        w = torch.as_tensor(rotation_weight, dtype=positions.dtype, device=positions.device)
+        w = w[:, None] if w.dim() == 1 else w  # (22, 1) per bone, or a number
+        bones = (1 - w) * bone_vectors(positions) + w * bone_vectors(rotation_based)  # (B, T, 22, 3)
+        positions = motion_restoration(positions[..., :1, :] + ANCESTORS.to(bones) @ bones, lengths)
     for k, f in enumerate(frames):
         positions[k, :f] = keep_floor_contact(positions[k, :f], predicted[k, :f])
     return positions

@@ -34,7 +34,7 @@ from .bundle import Bundle, load_bundle
 from .features import positions_from_features, skeleton_features
 from .foot_contact import lock_feet
 from .mask_transformer import cosine_schedule
-from .mro import SERVED_ROTATION_WEIGHT, restore, rotation_restoration
+from .mro import SERVED_ROTATION_WEIGHT, restore, rotation_restoration, uses_rotations
 from .skeleton import NUM_JOINTS, Skeleton
 
 FPS = 20
@@ -271,7 +271,7 @@ class Pipeline:
     model it cuts foot skating but also the travel of locomotion, and the evaluator's R-precision with it."""
 
     def __init__(self, bundle: Bundle, device: str | torch.device | None = None, threads: int | None = None,
-                 foot_lock: bool = False, rotation_weight: float = SERVED_ROTATION_WEIGHT):  # fmt: skip
+                 foot_lock: bool = False, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT):  # fmt: skip
         self.device = pick_device(device)
         self.foot_lock = foot_lock
         self.rotation_weight = rotation_weight
@@ -288,7 +288,7 @@ class Pipeline:
 
     @classmethod
     def from_bundle(cls, path: str | Path, device: str | None = None, threads: int | None = None,
-                    foot_lock: bool = False, rotation_weight: float = SERVED_ROTATION_WEIGHT) -> Pipeline:  # fmt: skip
+                    foot_lock: bool = False, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> Pipeline:  # fmt: skip
         return cls(load_bundle(path, device=pick_device(device)), device=device, threads=threads, foot_lock=foot_lock,
                    rotation_weight=rotation_weight)  # fmt: skip
 
@@ -447,7 +447,9 @@ class Pipeline:
         padded = torch.zeros((len(batch), longest) + batch.features[0].shape[1:], device=self.device)
         for k, f in enumerate(batch.features):
             padded[k, : f.shape[0]], padded[k, f.shape[0] :] = f, f[-1]
-        rotation_based = rotation_restoration(padded, batch.bone_lengths) if self.rotation_weight > 0 else None
+        rotation_based = (
+            rotation_restoration(padded, batch.bone_lengths) if uses_rotations(self.rotation_weight) else None
+        )
         positions = restore(positions_from_features(padded), batch.bone_lengths, batch.frames, rotation_based,
                             self.rotation_weight)  # fmt: skip
         if self.foot_lock:

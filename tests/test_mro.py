@@ -264,3 +264,31 @@ def test_served_restore_blends_bone_directions_with_the_rotation_based_restorati
             assert torch.allclose(to_rot, to_mro, atol=1e-4)
     with pytest.raises(ValueError, match="rotation-based"):
         restore(predicted, lengths, rotation_weight=0.5)
+
+
+def test_served_restore_takes_rotation_directions_on_the_torso_bones_only():
+    """SERVED_ROTATION_WEIGHT: the torso and girdle bones take the rotation-based directions, every limb bone
+    keeps MRO's, and all lengths stay exact. Unknown bone names are refused."""
+    from omniskel.model.mro import ROTATION_DIRECTION_BONES, SERVED_ROTATION_WEIGHT, bone_weights
+    from omniskel.model.skeleton import JOINT_NAMES
+
+    torch.manual_seed(2)
+    lengths = torch.from_numpy(presets()["child"].bone_lengths).float()[None]
+    rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths[0], torch.tensor([0, 0.6, 0]))
+    predicted = (rest + 0.02 * torch.randn(20, 22, 3))[None]
+    rotated = motion_restoration((rest + 0.05 * torch.randn(20, 22, 3))[None], lengths)
+    out = restore(predicted, lengths, rotation_based=rotated, rotation_weight=SERVED_ROTATION_WEIGHT)
+
+    def directions(p):
+        v = bone_vectors(p)
+        return v / v.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+
+    to_rot = (directions(out) * directions(rotated)).sum(-1)  # (1, 20, 22)
+    to_mro = (directions(out) * directions(motion_restoration(predicted, lengths))).sum(-1)
+    for j, name in enumerate(JOINT_NAMES[1:], start=1):
+        agree = to_rot if name in ROTATION_DIRECTION_BONES else to_mro
+        assert float(agree[..., j].min()) > 1 - 1e-5, name
+    bones = bone_vectors(out).norm(dim=-1)[..., 1:]
+    assert torch.allclose(bones, lengths[:, None, 1:].expand_as(bones), atol=1e-5)
+    with pytest.raises(ValueError, match="unknown bones: elbow"):
+        bone_weights(("elbow",))
