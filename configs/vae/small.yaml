@@ -20,15 +20,16 @@ model:
   velocity_lambda: 20.0  # not in the paper: see sr_vae_loss (per-frame displacement error was ~ the signal)
   direction_lambda: 1.0  # not in the paper: bone directions, which MRO keeps, weighted alike however short
   whole_skeleton: true   # not in the paper: every decoder joint sees all bone lengths (see SRVAEConfig)
-  # planted_foot_lambda (not in the paper either) is 0 here. 20 was tried (8,000 more steps, lr 1e-4, × 0.1 from
-  # 6,500): generated skating 0.47 → 0.27, but R-precision top-3 0.60 → 0.52 and FID 1.04 → 1.31, so the
-  # bundle kept the run without it (models/default/MODEL_CARD.md, "Tried and not shipped").
+  # Not in the paper either: L1 on the steps of feet the target plants. At 20 (session 4, whole model) it cost
+  # R-precision; at 5, retraining the decoder alone, it lowered the decoded skating 0.38 → 0.25 with the same
+  # action accuracy (train windows; MODEL_CARD.md).
+  planted_foot_lambda: 5.0
 train:
   batch_size: 32
   window: 64
-  # The bundled SR-VAE came from three runs, each warm-started (--init-from) from the last: 3,200, 8,000 and
-  # 10,500 steps. The last ran this schedule: constant lr, ×0.1 for its final 1,500 steps (on 2 CPU ranks,
-  # ~140 steps/min). The validation pose error had stopped falling at the constant rate (issue 7 notes).
+  # The bundled SR-VAE's encoder and codebooks came from three runs, each warm-started (--init-from) from the
+  # last: 3,200, 8,000 and 10,500 steps. The last ran this schedule: constant lr, ×0.1 for its final 1,500 steps
+  # (on 2 CPU ranks, ~140 steps/min). Its decoder was then retrained twice with small_decoder.yaml.
   max_steps: 10500
   lr_milestones: [9000]
   lr_gamma: 0.1
