@@ -113,6 +113,14 @@ def shutdown(rt: Runtime) -> None:
         dist.destroy_process_group()
 
 
+def leave_together(rt: Runtime) -> None:
+    """Barrier at the end of a finished run. Without it, a rank tore down its process group while rank 0
+    still ran the final validation, and under CPU load it aborted at exit (gloo: "terminate called
+    without an active exception")."""
+    if rt.distributed and dist.is_initialized():
+        dist.barrier()
+
+
 def wrap_ddp(model: nn.Module, rt: Runtime) -> nn.Module:
     """DistributedDataParallel when several ranks run. Buffers are not broadcast: models whose buffers
     learn (EMA codebooks) keep them identical across ranks themselves."""

@@ -32,6 +32,7 @@ from .common import (
     autocast,
     grad_scaler,
     init_runtime,
+    leave_together,
     load_checkpoint,
     load_normalizer,
     make_optimizer,
@@ -197,6 +198,7 @@ def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_di
             summary = {"kind": kind, "step": step, "wall_s": time.perf_counter() - t_start, "parameters": params}
             (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         log.close()
+        leave_together(rt)
         return checkpoint
     finally:
         shutdown(rt)

@@ -36,6 +36,7 @@ from .common import (
     autocast,
     grad_scaler,
     init_runtime,
+    leave_together,
     load_checkpoint,
     load_normalizer,
     make_optimizer,
@@ -255,6 +256,7 @@ def train_vae(config_path: str | Path, data_dir: str | Path, out_dir: str | Path
             summary = {"step": step, "wall_s": time.perf_counter() - t_start, "parameters": model.num_parameters()}
             (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         log.close()
+        leave_together(rt)
         return checkpoint
     finally:
         shutdown(rt)
