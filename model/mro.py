@@ -18,9 +18,9 @@ root positions must be finite.
 
 `restore` is MRO as the service runs it: MRO, with the bones of the torso and the two girdles taking their
 directions from the decoded rotations instead (`ROTATION_DIRECTION_BONES`; a deviation from the paper, measured
-there), then `foot_contact.keep_floor_contact` (MRO's true leg lengths would otherwise leave the feet floating). No temporal filter: on the bundled SR-VAE (trained with a
-velocity term) a σ = 1 frame Gaussian took the generated jitter to half the real motions' (30.8 against
-59.1 m/s³) and lowered R-precision (issue 7 notes).
+there), then `foot_contact.keep_floor_contact` (MRO's true leg lengths would otherwise leave the feet
+floating). No temporal filter: on an earlier bundle (trained with a velocity term) a σ = 1 frame Gaussian took
+the generated jitter to half the real motions' (30.8 against 59.1 m/s³) and lowered R-precision (issue 7 notes).
 """
 
 from __future__ import annotations

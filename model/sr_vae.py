@@ -318,9 +318,10 @@ def sr_vae_loss(out: SRVAEOutput, target: torch.Tensor, normalizer: Normalizer, 
     displacements were nearly noise (L1 error 8.7 mm/frame against a true mean of 10.0 on the bundle of
     2026-12-15), which is jitter. With it, decoded stance feet still slid at a median 0.7 m/s (real: 0.002),
     a skating ratio of 0.48 against 0.08: the foot joints are 4 of 22 in the velocity mean, and an error
-    spread over the body costs the same as one that makes the feet slide. The foot term is off in the
-    shipped configs: at λ_foot = 20 it cut the generated skating 0.47 → 0.27 but cost R-precision
-    (0.60 → 0.52) and smoothness (models/default/MODEL_CARD.md, "Tried and not shipped").
+    spread over the body costs the same as one that makes the feet slide. The foot term is 5 in
+    configs/vae/small.yaml: retraining the decoder alone with it cut the decoded skating 0.38 → 0.25 at the same
+    action accuracy. At 20 on the whole model (session 4) it had cost R-precision and smoothness
+    (models/default/MODEL_CARD.md).
 
     The predicted positions in these terms turn the predicted body by the *target's* heading and set it on the
     predicted root path (`_loss_positions`). Why: the heading is the integral of the yaw-velocity channel, so
@@ -365,11 +366,8 @@ def _bone_direction_error(
     positions (B, T, J, 3). Every bone counts the same, however short: MRO keeps each predicted direction, and a
     2 cm error on a 5 cm pelvis-to-hip bone turns the whole leg, yet costs little in the position terms."""
     cos = F.cosine_similarity(bone_vectors(pred_pos)[..., 1:, :], bone_vectors(true_pos)[..., 1:, :], dim=-1, eps=1e-6)
-    error = 1.0 - cos  # (B, T, J − 1)
-    if joint_mask is None:
-        return error.mean()
-    weight = joint_mask[:, None, 1:].to(error.dtype).expand(error.shape)
-    return (error * weight).sum() / weight.sum().clamp_min(1.0)
+    error = 1.0 - cos  # (B, T, J − 1), bone j − 1 ends at joint j
+    return _joint_mean(error[..., None], None if joint_mask is None else joint_mask[:, 1:])
 
 
 def _loss_positions(pred: torch.Tensor, true: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -391,7 +389,7 @@ def _planted_foot_slide(pred_pos: torch.Tensor, true_pos: torch.Tensor) -> torch
 
 
 def _joint_mean(values: torch.Tensor, joint_mask: torch.Tensor | None) -> torch.Tensor:
-    """Mean of (B, T, J, 3) over the joints present (all of them without a mask)."""
+    """Mean of (B, T, J, C) over the joints present (all of them without a mask (B, J))."""
     if joint_mask is None:
         return values.mean()
     weight = joint_mask[:, None, :, None].to(values.dtype).expand(values.shape)
