@@ -5,10 +5,11 @@ the T2M evaluator was trained: contrastively, on the `train` split, on canonical
 metric computed with it is labelled "project evaluator": comparable within this project, not with papers.
 
 Motion side: any motion is first re-posed onto the canonical rig (bone directions kept), so the evaluator
-judges the movement, not the skeleton; then HumanML3D-style features without rotations (root, RIC,
-velocities, contacts: 137 per frame) → two strided convolutions (×4 shorter) → bidirectional GRU over the
-valid steps → 256-d unit vector. Text side: the frozen sentence embedding of the caption → MLP → 256-d unit
-vector. Extra heads classify the motion's action (content) and style, for the paraphrase test.
+judges the movement, not the skeleton; then HumanML3D-style features without rotations (root, RIC, velocities,
+contacts: 137 per frame) → two strided convolutions (×4 shorter) → bidirectional GRU over the steps of real
+frames (padding never reaches them) → 256-d unit vector. Text side: the frozen sentence embedding of the
+caption → MLP → 256-d unit vector. Extra heads classify the motion's action (content) and style, for the
+paraphrase test.
 """
 
 from __future__ import annotations
@@ -55,21 +56,25 @@ def evaluator_features(positions: torch.Tensor, lengths: torch.Tensor) -> torch.
 class MotionEncoder(nn.Module):
     def __init__(self, cfg: EvaluatorConfig):
         super().__init__()
-        self.convs = nn.Sequential(
-            nn.Conv1d(EVAL_FEATURE_DIM, cfg.hidden, 4, stride=2, padding=1),
-            nn.LeakyReLU(0.2),
-            nn.Dropout(cfg.dropout),
-            nn.Conv1d(cfg.hidden, cfg.hidden, 4, stride=2, padding=1),
-            nn.LeakyReLU(0.2),
+        self.conv1 = nn.Sequential(
+            nn.Conv1d(EVAL_FEATURE_DIM, cfg.hidden, 4, stride=2, padding=1), nn.LeakyReLU(0.2), nn.Dropout(cfg.dropout)
         )
+        self.conv2 = nn.Sequential(nn.Conv1d(cfg.hidden, cfg.hidden, 4, stride=2, padding=1), nn.LeakyReLU(0.2))
         self.gru = nn.GRU(cfg.hidden, cfg.hidden, batch_first=True, bidirectional=True)
         self.out = nn.Linear(2 * cfg.hidden, cfg.embed)
 
     def forward(self, features: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
-        """features (B, T, 137) normalised, frames (B,) valid lengths → (B, embed) unit vectors."""
-        x = self.convs(features.transpose(1, 2)).transpose(1, 2)  # (B, T/4, hidden)
-        steps = ((frames + 3) // 4).clamp(1, x.shape[1]).cpu()
-        packed = nn.utils.rnn.pack_padded_sequence(x, steps, batch_first=True, enforce_sorted=False)
+        """features (B, T, 137) normalised, frames (B,) valid lengths → (B, embed) unit vectors.
+        A motion's embedding does not depend on the batch it is padded into: padding is zeroed before each
+        convolution (what the convolution's own zero padding gives a clip alone), and the GRU runs over the
+        floor(frames / 4) steps computed from real frames only."""
+        x = features.transpose(1, 2)  # (B, 137, T)
+        for conv in (self.conv1, self.conv2):
+            x = x * (torch.arange(x.shape[-1], device=x.device)[None] < frames[:, None]).to(x)[:, None, :]
+            x = conv(x)  # (B, hidden, ⌊T/2⌋) per convolution
+            frames = frames // 2
+        steps = frames.clamp(1, x.shape[-1]).cpu()
+        packed = nn.utils.rnn.pack_padded_sequence(x.transpose(1, 2), steps, batch_first=True, enforce_sorted=False)
         _, last = self.gru(packed)  # (2, B, hidden): final state of each direction
         return F.normalize(self.out(torch.cat((last[0], last[1]), dim=-1)), dim=-1)
 

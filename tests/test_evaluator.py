@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from omniskel.model.dataset.loader import SkeleMotion
-from omniskel.model.evaluator import EVAL_FEATURE_DIM, evaluator_features
+from omniskel.model.evaluator import EVAL_FEATURE_DIM, Evaluator, EvaluatorConfig, evaluator_features
 from omniskel.model.text_encoder import HashTextEncoder
 from omniskel.model.train.evaluator import load_evaluator, train_evaluator
 
@@ -25,6 +25,22 @@ def test_features_do_not_depend_on_the_skeleton(tiny_dataset):
     assert feats[0].shape[-1] == EVAL_FEATURE_DIM
     # the same motion on different skeletons, re-posed onto the canonical rig, gives the same features
     assert (feats[0] - feats[1]).abs().max() < 1e-3 and (feats[0] - feats[2]).abs().max() < 1e-3
+
+
+def test_a_motion_embeds_the_same_alone_or_padded_into_a_longer_batch():
+    """The paraphrase check judges equal-length clips (no padding), the tables judge clips of mixed lengths:
+    both must see the same embedding, for every clip length modulo the ×4 downsampling."""
+    torch.manual_seed(0)
+    model = Evaluator(EvaluatorConfig(text_dim=8, hidden=32, embed=16, contents=3, styles=2)).eval()
+    longest = torch.randn(1, 90, EVAL_FEATURE_DIM)
+    for frames in (37, 38, 39, 40):
+        clip = torch.randn(1, frames, EVAL_FEATURE_DIM)
+        alone = model.encode_motion(clip, torch.tensor([frames]))
+        batch = torch.zeros(2, 90, EVAL_FEATURE_DIM)
+        batch[0, :frames], batch[1] = clip[0], longest[0]
+        padded = model.encode_motion(batch, torch.tensor([frames, 90]))
+        assert torch.allclose(alone[0], padded[0], atol=1e-5), frames
+        assert torch.allclose(padded[1], model.encode_motion(longest, torch.tensor([90]))[0], atol=1e-5)
 
 
 def test_train_and_load(tiny_dataset, tmp_path):
