@@ -53,7 +53,14 @@ from .metrics import (
     r_precision,
     skeleton_error_mm,
 )
-from .mro import SERVED_ROTATION_WEIGHT, motion_restoration, restore, rotation_restoration
+from .mro import (
+    SERVED_ROTATION_WEIGHT,
+    motion_restoration,
+    restore,
+    rotation_bone_vectors,
+    rotation_restoration,
+    uses_rotations,
+)
 from .skeleton import JOINT_NAMES, Skeleton, resolve_skeleton
 from .sr_vae import SRVAE
 from .text_encoder import CachedTextEncoder, build_text_encoder
@@ -268,15 +275,18 @@ def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], d
         truth = positions_from_features(normalizer.denormalize(x.target).cpu())
         lengths = x.lengths_tgt.cpu()
         position_based = positions_from_features(pred)
-        rotation_based = rotation_restoration(pred, lengths)
+        rotation_bones = (
+            rotation_bone_vectors(pred, lengths, rotation_weight) if uses_rotations(rotation_weight) else None
+        )
         rows = {
             "truth": truth,
             RESTORATIONS[0]: position_based,
-            RESTORATIONS[1]: rotation_based,
+            RESTORATIONS[1]: rotation_restoration(pred, lengths),
             RESTORATIONS[2]: motion_restoration(position_based, lengths),
-            RESTORATIONS[3]: restore(position_based, lengths, rotation_based=rotation_based,
-                                     rotation_weight=rotation_weight),
-        }  # fmt: skip
+            RESTORATIONS[3]: restore(
+                position_based, lengths, rotation_bones=rotation_bones, rotation_weight=rotation_weight
+            ),
+        }
         for name, positions in rows.items():
             for k, i in enumerate(group):
                 out[name][i] = (positions[k], lengths[k])

@@ -39,6 +39,7 @@ from .kinematics import (
     matrix_to_quat,
     quat_conj,
     quat_mul,
+    quat_rotate,
     rot6d_to_matrix,
 )
 from .skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, REST_DIRECTIONS
@@ -138,29 +139,50 @@ def rotation_restoration(features: torch.Tensor, lengths: torch.Tensor) -> torch
     return forward_kinematics(local, canonical_offsets(lengths.to(features))[..., None, :, :], root)
 
 
+def rotation_bone_vectors(features: torch.Tensor, lengths: torch.Tensor,
+                          rotation_weight: float | torch.Tensor) -> torch.Tensor:  # fmt: skip
+    """The bone vectors of `rotation_restoration` (parent → child, (..., T, 22, 3)) on the bones `restore` mixes
+    in (rotation_weight > 0), zero on the rest. A bone is its parent's world rotation applied to its rest
+    offset, so forward kinematics runs over those parents' ancestors only: for the served weight, 7 of the 22
+    rotations and no positions."""
+    weight = torch.as_tensor(rotation_weight).expand(NUM_JOINTS)
+    bones = [j for j in range(1, NUM_JOINTS) if weight[j] > 0]
+    chain = sorted({a for j in bones for a in range(NUM_JOINTS) if ANCESTORS[PARENTS[j], a] or a == 0})
+    facing, _ = recover_root(features[..., 0, ROOT])  # (..., T, 4)
+    local = matrix_to_quat(rot6d_to_matrix(features[..., chain, ROT]))  # (..., T, C, 4)
+    world = {0: quat_mul(quat_conj(facing), local[..., 0, :])}  # the root's, stored relative to its facing
+    for i, j in enumerate(chain[1:], start=1):  # a parent's index is below its child's (skeleton.PARENTS)
+        world[j] = quat_mul(world[PARENTS[j]], local[..., i, :])
+    offsets = canonical_offsets(lengths.to(features))[..., None, :, :]  # (..., 1, 22, 3)
+    out = features.new_zeros(features.shape[:-1] + (3,))  # (..., T, 22, 3)
+    for j in bones:
+        out[..., j, :] = quat_rotate(world[PARENTS[j]], offsets[..., j, :].expand(out[..., j, :].shape))
+    return out
+
+
 def restore(
     predicted: torch.Tensor,
     lengths: torch.Tensor | np.ndarray,
     frames: list[int] | None = None,
-    rotation_based: torch.Tensor | None = None,
+    rotation_bones: torch.Tensor | None = None,
     rotation_weight: float | torch.Tensor = 0.0,
 ) -> torch.Tensor:
     """The served restoration: predicted positions (B, T, 22, 3) → MRO with `lengths` (B, 22) → feet back on
     the floor. `frames`: each clip's real frame count when the batch is padded in time (the floor offset sees
     only real frames; padded frames get plain MRO).
 
-    rotation_based (B, T, 22, 3), `rotation_restoration` of the same clips, with rotation_weight w (a number, or
-    one per bone, (22,): `SERVED_ROTATION_WEIGHT`): every bone takes the direction of (1 − w)·MRO +
-    w·rotation-based (both already have the target lengths, so their bone vectors mix as unit directions), then
-    MRO again makes the lengths exact."""
+    rotation_bones (B, T, 22, 3), the rotation-based restoration's bone vectors of the same clips
+    (`rotation_bone_vectors`), with rotation_weight w (a number, or one per bone, (22,):
+    `SERVED_ROTATION_WEIGHT`): every bone takes the direction of (1 − w)·MRO + w·rotation-based (both have the
+    target lengths, so their bone vectors mix as unit directions), then MRO again makes the lengths exact."""
     frames = frames if frames is not None else [predicted.shape[1]] * predicted.shape[0]
     positions = motion_restoration(predicted, lengths)
     if uses_rotations(rotation_weight):
-        if rotation_based is None:
-            raise ValueError("rotation_weight > 0 needs the rotation-based restoration of the same clips")
+        if rotation_bones is None:
+            raise ValueError("rotation_weight > 0 needs the rotation-based bone vectors of the same clips")
         w = torch.as_tensor(rotation_weight, dtype=positions.dtype, device=positions.device)
         w = w[:, None] if w.dim() == 1 else w  # (22, 1) per bone, or a number
-        bones = (1 - w) * bone_vectors(positions) + w * bone_vectors(rotation_based)  # (B, T, 22, 3)
+        bones = (1 - w) * bone_vectors(positions) + w * rotation_bones  # (B, T, 22, 3)
         positions = motion_restoration(positions[..., :1, :] + ANCESTORS.to(bones) @ bones, lengths)
     for k, f in enumerate(frames):
         positions[k, :f] = keep_floor_contact(positions[k, :f], predicted[k, :f])

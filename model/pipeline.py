@@ -34,7 +34,7 @@ from .bundle import Bundle, load_bundle
 from .features import positions_from_features, skeleton_features
 from .foot_contact import lock_feet
 from .mask_transformer import cosine_schedule
-from .mro import SERVED_ROTATION_WEIGHT, restore, rotation_restoration, uses_rotations
+from .mro import SERVED_ROTATION_WEIGHT, restore, rotation_bone_vectors, uses_rotations
 from .skeleton import NUM_JOINTS, Skeleton
 
 FPS = 20
@@ -441,17 +441,19 @@ class Pipeline:
         """Joint positions from the features, `mro.restore` (MRO to the exact bone lengths on directions mixed
         with the rotation-based restoration's, the feet back on the floor), then foot locking (a horizontal
         shift per frame; lengths stay exact): vectorised over the batch, each clip padded in time with its last
-        frame. `restore` sees each clip's real frames and locking is causal in time, so the padding never
-        reaches real frames."""
+        frame. `restore` sees each clip's real frames and locking runs on each clip's own frames, so the padding
+        never reaches real frames."""
         longest = max(batch.frames)
         padded = torch.zeros((len(batch), longest) + batch.features[0].shape[1:], device=self.device)
         for k, f in enumerate(batch.features):
             padded[k, : f.shape[0]], padded[k, f.shape[0] :] = f, f[-1]
-        rotation_based = (
-            rotation_restoration(padded, batch.bone_lengths) if uses_rotations(self.rotation_weight) else None
+        rotation_bones = (
+            rotation_bone_vectors(padded, batch.bone_lengths, self.rotation_weight)
+            if uses_rotations(self.rotation_weight)
+            else None
         )
-        positions = restore(positions_from_features(padded), batch.bone_lengths, batch.frames, rotation_based,
+        positions = restore(positions_from_features(padded), batch.bone_lengths, batch.frames, rotation_bones,
                             self.rotation_weight)  # fmt: skip
-        if self.foot_lock:
-            positions = lock_feet(positions, padded)
         batch.positions = [positions[k, :f] for k, f in enumerate(batch.frames)]
+        if self.foot_lock:  # per clip: the lock's smoothing must see real frames only
+            batch.positions = [lock_feet(p, padded[k, : len(p)]) for k, p in enumerate(batch.positions)]

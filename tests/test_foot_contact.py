@@ -26,7 +26,7 @@ def sliding_clip(frames: int = 12) -> tuple[torch.Tensor, torch.Tensor]:
 def test_planted_foot_is_held_and_pose_is_kept():
     positions, features = sliding_clip()
     features[:, LEFT_ANKLE, CONTACT] = 1.0
-    locked = lock_feet(positions, features)
+    locked = lock_feet(positions, features, smooth=0)
     ankle = locked[:, LEFT_ANKLE, [0, 2]]
     assert torch.allclose(ankle, ankle[:1].expand_as(ankle), atol=1e-6)
     assert torch.allclose(bone_vectors(locked), bone_vectors(positions), atol=1e-6)  # same pose and lengths
@@ -45,10 +45,26 @@ def test_no_contact_or_lifted_foot_changes_nothing():
 def test_contact_only_in_later_frames_leaves_earlier_frames():
     positions, features = sliding_clip()
     features[6:, LEFT_FOOT, CONTACT] = 1.0
-    locked = lock_feet(positions, features)
+    locked = lock_feet(positions, features, smooth=0)
     assert torch.equal(locked[:7], positions[:7])  # the first locked step is 6 → 7
     foot = locked[6:, LEFT_FOOT, [0, 2]]
     assert torch.allclose(foot, foot[:1].expand_as(foot), atol=1e-6)
+
+
+def test_smoothed_lock_takes_the_jerk_out_of_the_lock_start():
+    """The default shift smoothing (σ = LOCK_SMOOTH_FRAMES) eases into a lock instead of stopping the body
+    dead: far less jerk than the raw lock, and once eased in the foot is held as firmly."""
+    from omniskel.model.foot_contact import LOCK_SMOOTH_FRAMES
+    from omniskel.model.metrics import jitter
+
+    positions, features = sliding_clip(frames=30)
+    features[10:, LEFT_FOOT, CONTACT] = 1.0
+    raw, smoothed = lock_feet(positions, features, smooth=0), lock_feet(positions, features)
+    assert float(jitter(smoothed)) < 0.5 * float(jitter(raw))
+    settled = 10 + int(3 * LOCK_SMOOTH_FRAMES) + 1
+    foot = smoothed[settled:, LEFT_FOOT, [0, 2]]
+    assert torch.allclose(foot, foot[:1].expand_as(foot), atol=1e-3)
+    assert torch.allclose(bone_vectors(smoothed), bone_vectors(positions), atol=1e-6)
 
 
 def test_batched_equals_single():

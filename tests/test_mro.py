@@ -237,6 +237,24 @@ def test_rotation_restoration_rebuilds_real_motion(tiny_dataset):
         assert float((restored - positions_from_features(features)).norm(dim=-1).max()) < 0.02
 
 
+@pytest.mark.parametrize("weight", ["served", 0.5])
+def test_rotation_bone_vectors_are_the_rotation_based_restorations_bones(tiny_dataset, weight):
+    """The served restoration's partial forward kinematics gives exactly the bone vectors of the full
+    rotation-based restoration on the bones it mixes in, and zero on the rest."""
+    from omniskel.model.mro import SERVED_ROTATION_WEIGHT, rotation_bone_vectors
+
+    weight = SERVED_ROTATION_WEIGHT if weight == "served" else weight
+    ds = SkeleMotion(tiny_dataset, "test")
+    positions, lengths = ds.sequence(int(ds.sequences_of[0][-1]))
+    positions, lengths = torch.from_numpy(positions).double()[None], torch.from_numpy(lengths).double()[None]
+    features = motion_features(positions, lengths) + 0.05 * torch.randn(1, len(positions[0]) - 1, 22, 21).double()
+    full = bone_vectors(rotation_restoration(features, lengths))
+    partial = rotation_bone_vectors(features, lengths, weight)
+    mixed = torch.as_tensor(weight).expand(22) > 0
+    assert torch.allclose(partial[..., mixed, :], full[..., mixed, :], atol=1e-9)
+    assert not partial[..., ~mixed, :].any()
+
+
 def test_served_restore_blends_bone_directions_with_the_rotation_based_restoration():
     """rotation_weight w mixes the two restorations' unit bone directions: w = 0 is plain `restore`, w = 1 takes
     the rotation-based directions, w = ½ bisects them; bone lengths stay exact and the weight needs its input."""
@@ -250,10 +268,10 @@ def test_served_restore_blends_bone_directions_with_the_rotation_based_restorati
         v = bone_vectors(p)[..., 1:, :]
         return v / v.norm(dim=-1, keepdim=True)
 
-    assert torch.allclose(restore(predicted, lengths, rotation_based=rotated, rotation_weight=0.0),
+    assert torch.allclose(restore(predicted, lengths, rotation_bones=bone_vectors(rotated), rotation_weight=0.0),
                           restore(predicted, lengths), atol=1e-6)  # fmt: skip
     for w in (0.5, 1.0):
-        out = restore(predicted, lengths, rotation_based=rotated, rotation_weight=w)
+        out = restore(predicted, lengths, rotation_bones=bone_vectors(rotated), rotation_weight=w)
         bones = bone_vectors(out).norm(dim=-1)[..., 1:]
         assert torch.allclose(bones, lengths[:, None, 1:].expand_as(bones), atol=1e-5)
         to_rot = (directions(out) * directions(rotated)).sum(-1)
@@ -262,7 +280,7 @@ def test_served_restore_blends_bone_directions_with_the_rotation_based_restorati
             assert float(to_rot.min()) > 1 - 1e-5
         else:
             assert torch.allclose(to_rot, to_mro, atol=1e-4)
-    with pytest.raises(ValueError, match="rotation-based"):
+    with pytest.raises(ValueError, match="rotation-based bone vectors"):
         restore(predicted, lengths, rotation_weight=0.5)
 
 
@@ -277,7 +295,7 @@ def test_served_restore_takes_rotation_directions_on_the_torso_bones_only():
     rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths[0], torch.tensor([0, 0.6, 0]))
     predicted = (rest + 0.02 * torch.randn(20, 22, 3))[None]
     rotated = motion_restoration((rest + 0.05 * torch.randn(20, 22, 3))[None], lengths)
-    out = restore(predicted, lengths, rotation_based=rotated, rotation_weight=SERVED_ROTATION_WEIGHT)
+    out = restore(predicted, lengths, rotation_bones=bone_vectors(rotated), rotation_weight=SERVED_ROTATION_WEIGHT)
 
     def directions(p):
         v = bone_vectors(p)
