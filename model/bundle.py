@@ -55,10 +55,12 @@ class T2MConfig:
     length: dict[str, Any] = field(default_factory=dict)  # LengthEstimator kwargs: hidden, dropout
     train: dict[str, Any] = field(default_factory=dict)  # train/common.py TrainConfig fields
     length_train: dict[str, Any] = field(default_factory=dict)  # overrides of `train` for the length estimator
+    # training-time caption paraphrases (train/t2m.py TextAugmentation): share, per_label, seed
+    text_augmentation: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> T2MConfig:
-        unknown = set(data) - {"mask", "residual", "length", "train", "length_train"}
+        unknown = set(data) - {"mask", "residual", "length", "train", "length_train", "text_augmentation"}
         if unknown:
             raise ValueError(f"unknown t2m config sections: {', '.join(sorted(unknown))}")
         return cls(
@@ -67,6 +69,7 @@ class T2MConfig:
             length=dict(data.get("length", {})),
             train=dict(data.get("train", {})),
             length_train=dict(data.get("length_train", {})),
+            text_augmentation=dict(data.get("text_augmentation", {})),
         )
 
     @classmethod
@@ -83,6 +86,7 @@ class T2MConfig:
             "length": self.length,
             "train": self.train,
             "length_train": self.length_train,
+            "text_augmentation": self.text_augmentation,
         }
 
 

@@ -1,20 +1,22 @@
 """The SkeleMotion build from real mocap: standardisation, splits, randomised skeletons, captions."""
 
 import json
+import re
 
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from omniskel.model.dataset.build import build_dataset, split_of
-from omniskel.model.dataset.captions import make_captions, mirror_label
+from omniskel.model.dataset.captions import make_captions, mirror_label, vocabulary
 from omniskel.model.dataset.loader import SkeleMotion
 from omniskel.model.dataset.randomize import SkeletonDistribution, repose_numpy
 from omniskel.model.dataset.standardize import align, mirror, resample, windows
 from omniskel.model.features import bone_lengths_of, facing_rotation
 from omniskel.model.skeleton import JOINT_INDEX, presets
 
-from .conftest import CORPUS, DATA_CONFIG, TINY_CLIPS
+from .conftest import CORPUS, DATA_CONFIG, ROOT, TINY_CLIPS
 
 
 def test_splits_follow_the_corpus_readme():
@@ -122,6 +124,26 @@ def test_captions_vary():
     rng = np.random.default_rng(0)
     caps = make_captions("walk", "exhausted", 3, rng)
     assert len(set(caps)) == 3 and all(c[0].isupper() and c.endswith(".") for c in caps)
+
+
+def _words(value) -> set[str]:
+    if isinstance(value, str):
+        return set(re.findall(r"[a-z\-]+", value.lower()))
+    items = value.items() if isinstance(value, dict) else enumerate(value)
+    return set().union(set(), *(_words(v) | (_words(k) if isinstance(k, str) else set()) for k, v in items))
+
+
+def test_training_paraphrases_teach_no_word_of_the_text_control_prompts():
+    """The text-control check (configs/eval/paraphrases.yaml) measures wordings the models were not taught:
+    no word of its prompts that the corpus captions lack may appear in the training-time paraphrases."""
+    corpus, paraphrases = vocabulary("corpus"), vocabulary("paraphrases")
+    taught = _words({k: corpus[k] for k in ("subjects", "templates", "nouns", "contents", "styles")})
+    prompts = _words(yaml.safe_load((ROOT / "configs/eval/paraphrases.yaml").read_text())["actions"])
+    assert prompts - taught  # the check's own wordings exist...
+    assert not _words(corpus["paraphrases"]) & (prompts - taught)  # ...and the augmentation avoids them
+    assert set(paraphrases["contents"]) == set(corpus["contents"])
+    caps = make_captions("walk", "exhausted", 3, np.random.default_rng(0), kind="paraphrases")
+    assert len(set(caps)) == 3 and not set(caps) & set(make_captions("walk", "exhausted", 30, np.random.default_rng(0)))
 
 
 def test_rebuild_is_cached(tiny_dataset):

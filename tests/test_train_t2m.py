@@ -9,11 +9,12 @@ import torch
 from safetensors.torch import load_file
 
 from omniskel.model.bundle import CONFIG_DIR, load_bundle
+from omniskel.model.dataset.captions import vocabulary
 from omniskel.model.features import Normalizer, skeleton_features
 from omniskel.model.pipeline import GenerationRequest, GenerationResult, Pipeline
 from omniskel.model.skeleton import presets
 from omniskel.model.sr_vae import SRVAE, SRVAEConfig
-from omniskel.model.train.t2m import TokenData, build_bundle, train_t2m
+from omniskel.model.train.t2m import TextAugmentation, TokenData, build_bundle, train_t2m
 from omniskel.model.train.tokens import tokenize_dataset
 
 HASH = {"kind": "hash", "dim": 32}
@@ -44,6 +45,32 @@ def test_tokens_cover_every_sequence(tokens, tiny_dataset):
     assert data.tokens.max() < card["vae_config"]["num_codes"]
     ids, n, texts = data.sample(5, np.random.default_rng(0))
     assert ids.shape == (5, 49, 3) and len(texts) == 5 and all(isinstance(t, str) and t for t in texts)
+
+
+def test_paraphrased_captions_name_the_motions_own_action(tokens):
+    """text_augmentation: about `share` of the sampled captions are paraphrases, each from the motion's own
+    label's pool (an action wording of its content in captions.yaml `paraphrases`), never a corpus caption."""
+    _, tok = tokens
+    data = TokenData(tok, "train")
+    data.add_paraphrases(TextAugmentation(share=0.5, per_label=8, seed=1))
+    labels = json.loads((tok / "train_labels.json").read_text())
+    wordings = vocabulary("paraphrases")["contents"]
+    for m, pool in enumerate(data.paraphrases):
+        assert pool and not set(pool) & set(data.captions[m])
+        assert all(any(w in c for w in wordings[labels[m][0]]) for c in pool)
+    rng = np.random.default_rng(0)
+    texts = [t for _ in range(40) for t in data.sample(16, rng)[2]]
+    paraphrased = np.mean([t in set(c for pool in data.paraphrases for c in pool) for t in texts])
+    assert 0.4 < paraphrased < 0.6
+
+
+def test_paraphrase_config_trains(tokens, tmp_path):
+    _, tok = tokens
+    config = tmp_path / "paraphrases.yaml"
+    config.write_text(f"base: {TINY}\ntext_augmentation: {{share: 0.5, per_label: 4, seed: 3}}\n")
+    run = train_t2m("mask", config, tok, tmp_path / "run", HASH, max_steps=2)
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["t2m"]["text_augmentation"] == {"share": 0.5, "per_label": 4, "seed": 3}
 
 
 @pytest.mark.parametrize("kind", ["mask", "res", "length"])

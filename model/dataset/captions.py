@@ -1,4 +1,7 @@
-"""Captions from (content, style) labels: several templates, synonyms and subjects (captions.yaml)."""
+"""Captions from (content, style) labels: several templates, synonyms and subjects (captions.yaml).
+
+Two vocabularies share the subjects, nouns and styles: the corpus one (the dataset's captions) and the
+training-time paraphrases (other templates and action wordings; configs/t2m `text_augmentation`)."""
 
 from __future__ import annotations
 
@@ -12,9 +15,16 @@ import yaml
 VOCABULARY_FILE = Path(__file__).with_name("captions.yaml")
 
 
-@lru_cache(maxsize=1)
-def vocabulary() -> dict[str, Any]:
-    return yaml.safe_load(VOCABULARY_FILE.read_text())
+VOCABULARIES = ("corpus", "paraphrases")
+
+
+@lru_cache(maxsize=2)
+def vocabulary(kind: str = "corpus") -> dict[str, Any]:
+    """The corpus vocabulary, or the same with the paraphrase templates and action wordings."""
+    if kind not in VOCABULARIES:
+        raise ValueError(f"caption vocabulary must be one of {', '.join(VOCABULARIES)}")
+    raw = yaml.safe_load(VOCABULARY_FILE.read_text())
+    return raw if kind == "corpus" else {**raw, **raw["paraphrases"]}
 
 
 def mirror_label(content: str) -> str:
@@ -22,9 +32,10 @@ def mirror_label(content: str) -> str:
     return content.replace("left", "@").replace("right", "left").replace("@", "right")
 
 
-def make_captions(content: str, style: str, count: int, rng: np.random.Generator) -> list[str]:
+def make_captions(content: str, style: str, count: int, rng: np.random.Generator,
+                  kind: str = "corpus") -> list[str]:  # fmt: skip
     """`count` distinct captions (as far as the vocabulary allows) for one labelled motion."""
-    vocab = vocabulary()
+    vocab = vocabulary(kind)
     actions = vocab["contents"][content]
     phrases = vocab["styles"][style]
     captions: list[str] = []

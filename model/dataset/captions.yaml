@@ -54,3 +54,43 @@ styles:
   giant:      {clause: [" like a giant", " with heavy giant steps"], clause_front: [" heavily,"], adjective: [a giant, a huge]}
   chimpira:   {clause: [" with a swagger", " like a thug"], clause_front: [" swaggering,"], adjective: [a swaggering, a thuggish]}
   musical:    {clause: [" like in a musical", " theatrically"], clause_front: [" theatrically,"], adjective: [a theatrical, a showy]}
+
+# Training-time paraphrases (configs/t2m/*.yaml `text_augmentation`): other wordings of the same labels, so
+# the text-to-motion models learn the action rather than the corpus templates' exact words. They are never
+# written into the dataset (its captions and the evaluator's stay the corpus ones above), and they share no
+# word with the text-control prompts that the corpus captions do not already use
+# (configs/eval/paraphrases.yaml; tests/test_captions.py checks it). Subjects, nouns and styles as above.
+paraphrases:
+  templates:
+    - "{subject} {action}{clause}."
+    - "{subject} {action}."
+    - "{adjective} {noun} {action}."
+    - "{subject},{clause_front} {action}."
+    - "in this clip {subject} {action}{clause}."
+    - "here {subject} {action}{clause}."
+  contents:
+    walk: [goes forward at a walk, moves forward one step after another, walks straight, advances forward, treads forward, marches forward, saunters forward, proceeds forward, wanders forward, keeps walking forward, goes for a walk]
+    walk-turn-left: [walks and changes direction to the left, walks then curves to the left, takes a left while walking, walks in an arc to the left, walks forward and pivots left, walks and rotates toward the left, walks then goes left, walks forward and then faces left]
+    walk-turn-right: [walks and changes direction to the right, walks then curves to the right, takes a right while walking, walks in an arc to the right, walks forward and pivots right, walks and rotates toward the right, walks then goes right, walks forward and then faces right]
+    run: [goes forward at a jog, jogs ahead, starts running ahead, trots forward, runs straight, moves forward running, breaks into a run, runs a short distance forward, keeps running forward]
+    dash: [bolts forward, charges ahead, runs as fast as they can, zooms forward at top speed, rushes forward flat out]
+    walk-back: [backs up, walks in reverse, retreats backwards, backs away, moves backwards one step after another]
+    walk-left: [sidesteps to the left, shuffles sideways to the left, moves leftward, walks sideways toward the left]
+    walk-right: [sidesteps to the right, shuffles sideways to the right, moves rightward, walks sideways toward the right]
+    wave-both-hands: [gives a big two-handed wave, waves with two hands, waves both hands back and forth, waves both arms from side to side, flaps both hands in a wave, keeps waving both hands]
+    wave-left-hand: [gives a wave with the left hand, waves the left hand back and forth, moves the left hand from side to side in a wave, flaps the left hand in a wave, keeps waving the left hand, waves with one hand, the left]
+    wave-right-hand: [gives a wave with the right hand, waves the right hand back and forth, moves the right hand from side to side in a wave, flaps the right hand in a wave, keeps waving the right hand, waves with one hand, the right]
+    raise-up-both-hands: [holds both arms up, throws both hands up, raises both arms, brings both hands up, sticks both arms straight up, puts both arms up and lowers them]
+    raise-up-left-hand: [holds the left hand up, raises the left arm, brings the left hand up, sticks the left arm straight up, puts the left arm up and lowers it, raises one hand, the left]
+    raise-up-right-hand: [holds the right hand up, raises the right arm, brings the right hand up, sticks the right arm straight up, puts the right arm up and lowers it, raises one hand, the right]
+    bow: [bends forward in a bow, gives a polite bow, bows deeply, bends at the waist to bow]
+    bye: [waves farewell, bids farewell with a wave, gives a goodbye wave]
+    byebye: [keeps waving goodbye, waves farewell again and again]
+    guide: [shows the way with a hand, directs someone with a gesture, indicates the direction with an arm]
+    call: [waves someone over, gestures for someone to come, summons someone with a hand]
+    punch: [strikes with a fist, jabs forward, hits out with a fist]
+    slash: [swipes with an arm, cuts sideways with an arm]
+    kick: [delivers a kick, kicks out with a leg]
+    respond: [reacts with a gesture, replies with a nod, nods and gestures in reply]
+    dance-short: [dances for a moment, does a quick dance]
+    dance-long: [dances for a while, performs a dance routine]

@@ -1,10 +1,10 @@
 """Token-model training jobs (`omniskel train mask|res|length`, paper §3.3) and bundle assembly.
 
-Each job reads a token directory (`omniskel train tokens`), draws random (sequence, caption) pairs, embeds
-captions with the frozen text encoder (cached per caption, on disk next to the tokens) and trains one
-network with the shared harness (train/common.py: DDP under torchrun, warm-up schedule, exact resume,
-TensorBoard, safetensors checkpoints). Validation: loss and token (or length) accuracy on a fixed sample
-of the test split.
+Each job reads a token directory (`omniskel train tokens`), draws random (sequence, caption) pairs (a share of
+the captions paraphrased, `TextAugmentation`), embeds captions with the frozen text encoder (cached per
+caption, on disk next to the tokens) and trains one network with the shared harness (train/common.py: DDP
+under torchrun, warm-up schedule, exact resume, TensorBoard, safetensors checkpoints). Validation: loss and
+token (or length) accuracy on a fixed sample of the test split.
 
 `build_bundle` puts a trained SR-VAE and the three trained networks into one model bundle.
 """
@@ -15,6 +15,8 @@ import argparse
 import hashlib
 import json
 import time
+import zlib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +26,8 @@ from safetensors.torch import load_file
 from torch import nn
 
 from ..bundle import T2MConfig, build_token_models, save_bundle
+from ..config import dataclass_from_dict
+from ..dataset.captions import make_captions
 from ..sr_vae import SRVAE, SRVAEConfig
 from ..text_encoder import CachedTextEncoder, build_text_encoder
 from .common import (
@@ -49,6 +53,22 @@ KINDS = ("mask", "res", "length")
 EVAL_SEED = 20250102
 
 
+@dataclass
+class TextAugmentation:
+    """configs/t2m `text_augmentation`: a `share` of the training captions is drawn from `per_label`
+    paraphrases of the motion's (content, style) label (captions.yaml `paraphrases`) instead of its corpus
+    captions, so the models learn the action and not the templates' exact words. Validation stays on the
+    corpus captions."""
+
+    share: float = 0.0
+    per_label: int = 24
+    seed: int = 0
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TextAugmentation:
+        return dataclass_from_dict(cls, data, "text_augmentation")
+
+
 class TokenData:
     """One tokenised split: codes (S, N, Q) with −1 padding, token counts, and captions per motion."""
 
@@ -56,17 +76,40 @@ class TokenData:
         folder = Path(tokens_dir)
         if not (folder / f"{split}.npz").is_file():
             raise FileNotFoundError(f"no tokens for split {split!r} in {folder}; run `omniskel train tokens` first")
+        self.folder, self.split = folder, split
         arrays = np.load(folder / f"{split}.npz")
         self.tokens, self.n_tokens, self.motion = arrays["tokens"], arrays["n_tokens"], arrays["motion"]
         self.captions: list[list[str]] = json.loads((folder / f"{split}_captions.json").read_text())
+        self.paraphrases: list[list[str]] = []
+        self.paraphrase_share = 0.0
+
+    def add_paraphrases(self, augmentation: TextAugmentation) -> None:
+        """Give every motion the paraphrase pool of its label (one pool per label, seeded by the label)."""
+        labels_file = self.folder / f"{self.split}_labels.json"
+        if not labels_file.is_file():
+            raise FileNotFoundError(f"{labels_file} is missing (text_augmentation needs each motion's label); "
+                                    "re-run `omniskel train tokens`")  # fmt: skip
+        labels = [tuple(label) for label in json.loads(labels_file.read_text())]
+        pools = {}
+        for content, style in sorted(set(labels)):
+            rng = np.random.default_rng([augmentation.seed, zlib.crc32(f"{content}/{style}".encode())])
+            pools[content, style] = make_captions(content, style, augmentation.per_label, rng, kind="paraphrases")
+        self.paraphrases = [pools[label] for label in labels]
+        self.paraphrase_share = augmentation.share
 
     def all_captions(self) -> list[str]:
-        return sorted({c for caps in self.captions for c in caps})
+        return sorted({c for caps in self.captions + self.paraphrases for c in caps})
 
     def sample(self, batch: int, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
-        """(ids (B, N, Q) long, −1 at padding; n_tokens (B,); one random caption of each sequence's motion)."""
+        """(ids (B, N, Q) long, −1 at padding; n_tokens (B,); one random caption of each sequence's motion,
+        a paraphrase with probability `paraphrase_share`)."""
         seq = rng.integers(0, len(self.n_tokens), size=batch)
-        texts = [self.captions[m][rng.integers(len(self.captions[m]))] for m in self.motion[seq]]
+        texts = []
+        for m in self.motion[seq]:
+            pool = self.captions[m]
+            if self.paraphrase_share and rng.random() < self.paraphrase_share:
+                pool = self.paraphrases[m]
+            texts.append(pool[rng.integers(len(pool))])
         return torch.from_numpy(self.tokens[seq].astype(np.int64)), torch.from_numpy(self.n_tokens[seq]), texts
 
 
@@ -143,6 +186,9 @@ def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_di
         local_batch = cfg.batch_size // rt.world_size
         data_rng = seed_everything(cfg.seed, rt.rank)
         train_data, test_data = TokenData(tokens_dir, "train"), TokenData(tokens_dir, "test")
+        augmentation = TextAugmentation.from_dict(config.text_augmentation)
+        if augmentation.share > 0:
+            train_data.add_paraphrases(augmentation)
         encoder = _text_encoder(text_encoder, tokens_dir, train_data.all_captions() + test_data.all_captions())
         nets = dict(zip(KINDS, build_token_models(config, vae_config, encoder.dim)))
         model = nets[kind].to(rt.device)

@@ -7,6 +7,7 @@ tokenised, so the token models see each motion through several skeletons' encodi
     <out>/card.json            SR-VAE config, vocabulary, splits, counts
     <out>/<split>.npz          tokens (S, max_tokens, Q) int16 (−1 = padding), n_tokens (S,), motion (S,)
     <out>/<split>_captions.json  captions per motion (the token jobs need no dataset directory)
+    <out>/<split>_labels.json    (content, style) per motion, for training-time caption paraphrases
 
 A sequence of T frames gives T − 1 feature frames, of which the first 4·floor((T − 1)/4) are encoded (the
 encoder downsamples ×4; the decoder is trained on whole windows).
@@ -72,6 +73,7 @@ def tokenize_dataset(
         arrays = tokenize_split(model, normalizer, ds, device)
         np.savez_compressed(out / f"{split}.npz", **arrays)
         (out / f"{split}_captions.json").write_text(json.dumps([m["captions"] for m in ds.motions]))
+        (out / f"{split}_labels.json").write_text(json.dumps([[m["content"], m["style"]] for m in ds.motions]))
         card["splits"][split] = {
             "sequences": len(arrays["n_tokens"]),
             "motions": len(ds),
