@@ -6,7 +6,10 @@
     eval_t2m   Table 2 analogue: generation from the split's captions on the canonical skeleton and on the
                split's own skeletons; real-motion reference rows (split vs train) give every number a scale.
     text_control  paraphrased prompts of our own (configs/eval/paraphrases.yaml) on several skeletons; the
-               evaluator's content head must recognise the asked action.
+               evaluator's content head must recognise the asked action. Durations come from the bundle's
+               length estimator, as the service picks them when a request gives none; a second run at a
+               fixed 4 s (below the 10th percentile of the corpus' walk and wave clips) shows how far the
+               action survives an untypical length.
 
 Protocol (MoMask's, method-notes §1.5): the split is shuffled and cut into full batches of 32; each motion
 gets one random caption and a length rounded down to a multiple of 4 (one time in three one unit shorter),
@@ -80,6 +83,7 @@ VAE_NOTE = (
     "and R-precision, as in the paper's Table 1."
 )
 PARAPHRASES = CONFIG_DIR / "eval" / "paraphrases.yaml"
+FIXED_DURATION_S = 4.0  # the text-control check's second run: every prompt at this length
 FPS = 20
 RESTORATIONS = (
     "position-based (no MRO)",
@@ -430,12 +434,12 @@ def vae_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
 
 @dataclass
 class Job:
-    """One generation: the caption, the skeleton's bone lengths, the frame count, the seed, and the clip it
-    stands for (the oracle generator of the tests reads it)."""
+    """One generation: the caption, the skeleton's bone lengths, the frame count (None: the length estimator
+    picks it), the seed, and the clip it stands for (the oracle generator of the tests reads it)."""
 
     text: str
     lengths: np.ndarray  # (22,)
-    frames: int
+    frames: int | None
     seed: int
     clip: Clip | None = None
 
@@ -453,7 +457,7 @@ def pipeline_generator(pipeline: Any, batch_size: int = 32) -> Generator:
             chunk = jobs[start : start + batch_size]
             requests = [
                 GenerationRequest(text=j.text, skeleton=Skeleton.from_lengths(j.lengths),
-                                  duration_s=j.frames / FPS, seed=j.seed)
+                                  duration_s=None if j.frames is None else j.frames / FPS, seed=j.seed)
                 for j in chunk
             ]  # fmt: skip
             for result in pipeline.generate(requests):
@@ -550,6 +554,8 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
     if paraphrases is not None:
         actions, skeletons = load_paraphrases(paraphrases)
         report["text_control"] = text_control(generator, judge, actions, skeletons, protocol.prompt_seeds, seed)
+        report["text_control_fixed_duration"] = text_control(generator, judge, actions, skeletons,
+                                                             protocol.prompt_seeds, seed, duration_s=FIXED_DURATION_S)  # fmt: skip
     report["wall_s"] = round(time.perf_counter() - started, 1)
     report["bars"] = t2m_bars(report)
     return report
@@ -570,18 +576,20 @@ def load_paraphrases(path: str | Path) -> tuple[dict[str, list[str]], dict[str, 
 
 
 def text_control(generate: Generator, judge: Judge, actions: dict[str, list[str]], skeletons: dict[str, Skeleton],
-                 seeds: int = 3, seed: int = 0, duration_s: float = 4.0) -> dict[str, Any]:  # fmt: skip
+                 seeds: int = 3, seed: int = 0, duration_s: float | None = None) -> dict[str, Any]:  # fmt: skip
     """Accuracy of the evaluator's action classifier on motions generated from paraphrased prompts, per
     skeleton and per action, and how often one (prompt, seed) keeps its classified action on every skeleton.
-    Actions the evaluator does not know are skipped (listed). Fixed duration, so only the text varies."""
+    Actions the evaluator does not know are skipped (listed). duration_s None: the length estimator's pick
+    (text and seed decide it, so every skeleton gets the same); a number: that length for every prompt."""
     known = {a: p for a, p in actions.items() if a in judge.contents}
     rng = np.random.default_rng(seed)
     cases = [(a, p, int(rng.integers(2**31))) for a, prompts in known.items() for p in prompts for _ in range(seeds)]
-    frames = round(duration_s * FPS)
-    per_skeleton, by_action, predictions = {}, {}, {}
+    frames = None if duration_s is None else round(duration_s * FPS)
+    per_skeleton, by_action, predictions, durations = {}, {}, {}, []
     for name, skel in skeletons.items():
         jobs = [Job(p, skel.bone_lengths, frames, s) for _, p, s in cases]
         motions = _as_motions(generate(jobs), jobs)
+        durations += [len(m[0]) / FPS for m in motions]
         labels = judge.classify(motions)
         hits = [label == a for label, (a, _, _) in zip(labels, cases)]
         per_skeleton[name] = {
@@ -595,7 +603,8 @@ def text_control(generate: Generator, judge: Judge, actions: dict[str, list[str]
     return {
         "prompts": sum(len(p) for p in known.values()),
         "generations_per_prompt_and_skeleton": seeds,
-        "duration_s": duration_s,
+        "duration_s": duration_s if duration_s is not None else "length estimator",
+        "mean_duration_s": float(np.mean(durations)),
         "skipped_unknown_actions": sorted(set(actions) - set(known)),
         "per_skeleton": per_skeleton,
         "per_action": by_action,
@@ -690,10 +699,15 @@ def render_markdown(report: dict[str, Any]) -> str:
                   f"Base-layer tokens of {t['motions']} motions re-posed on {', '.join(t['skeletons'])}: "
                   f"same motion agree {t['same_motion_agreement']:.3f}, different motions {t['other_motion_agreement']:.3f} "
                   f"(chance {t['chance']:.4f})."]  # fmt: skip
-    if "text_control" in report:
-        tc = report["text_control"]
-        lines += ["", "## Text control: paraphrased prompts (content head of the project evaluator)", "",
-                  f"{tc['prompts']} prompts × {tc['generations_per_prompt_and_skeleton']} seed(s), {tc['duration_s']} s; "
+    for key, title in (("text_control", "durations from the length estimator, as served"),
+                       ("text_control_fixed_duration", "every prompt at a fixed length")):  # fmt: skip
+        if key not in report:
+            continue
+        tc = report[key]
+        duration = tc["duration_s"] if isinstance(tc["duration_s"], str) else f"{tc['duration_s']} s"
+        lines += ["", f"## Text control: paraphrased prompts, {title} (content head of the project evaluator)", "",
+                  f"{tc['prompts']} prompts × {tc['generations_per_prompt_and_skeleton']} seed(s), duration: "
+                  f"{duration} (mean {tc['mean_duration_s']:.1f} s); "
                   f"same action on all skeletons: {tc['same_action_on_all_skeletons']:.3f}"
                   + (f"; skipped (unknown to the evaluator): {', '.join(tc['skipped_unknown_actions'])}"
                      if tc["skipped_unknown_actions"] else ""), "",

@@ -92,10 +92,13 @@ def test_eval_t2m_quick_on_a_random_bundle(tiny_dataset, evaluator_dir, bundle_d
     assert set(tc["per_skeleton"]) == {"default", "child", "tall_adult", "asymmetric"}
     assert "wave-both-hands" in tc["skipped_unknown_actions"]  # not in the fixture's train split
     assert all(0 <= r["accuracy"] <= 1 and r["skeleton_error_mm"] < 1e-3 for r in tc["per_skeleton"].values())
+    fixed = report["text_control_fixed_duration"]
+    assert tc["duration_s"] == "length estimator" and fixed["duration_s"] == fixed["mean_duration_s"] == 4.0
+    assert set(fixed["per_skeleton"]) == set(tc["per_skeleton"])
     json_path, md_path = ev.write_report(report, tmp_path)
     assert json.loads(json_path.read_text())["kind"] == "t2m"
     text = md_path.read_text()
-    assert "project evaluator" in text and "## Random skeletons" in text and "| asymmetric |" in text
+    assert "project evaluator" in text and "## Random skeletons" in text and text.count("| asymmetric |") == 2
     assert text.count("| OmniSkel (omniskel-tiny-untrained-") == 2
 
 
