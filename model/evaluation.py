@@ -42,6 +42,7 @@ from .bundle import CONFIG_DIR
 from .dataset.loader import PairBatch, SkeleMotion
 from .evaluator import DEFAULT_EVALUATOR, evaluator_features
 from .features import motion_features, positions_from_features, skeleton_features
+from .foot_contact import pin_feet
 from .kinematics import repose
 from .metrics import (
     diversity,
@@ -89,7 +90,7 @@ RESTORATIONS = (
     "position-based (no MRO)",
     "rotation-based restoration",
     "MRO",
-    "served: mro.restore",
+    "served: mro.restore + foot pinning",
 )
 AFTER_MRO = tuple(f", {name}" for name in RESTORATIONS[2:])  # row-key endings of the restorations that run MRO
 
@@ -287,10 +288,9 @@ def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], d
             RESTORATIONS[0]: position_based,
             RESTORATIONS[1]: rotation_restoration(pred, lengths),
             RESTORATIONS[2]: motion_restoration(position_based, lengths),
-            RESTORATIONS[3]: restore(
-                position_based, lengths, rotation_bones=rotation_bones, rotation_weight=rotation_weight
-            ),
         }
+        served = restore(position_based, lengths, rotation_bones=rotation_bones, rotation_weight=rotation_weight)
+        rows[RESTORATIONS[3]] = torch.stack([pin_feet(p, f, s) for p, f, s in zip(served, pred, lengths)])
         for name, positions in rows.items():
             for k, i in enumerate(group):
                 out[name][i] = (positions[k], lengths[k])
@@ -512,10 +512,10 @@ def _t2m_repeat(generate: Generator, judge: Judge, ds: SkeleMotion, train_emb: t
 def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str | Path, split: str = "test",
              quick: bool = False, protocol: Protocol | None = None, paraphrases: str | Path | None = PARAPHRASES,
              seed: int = 0, generator: Generator | None = None, threads: int | None = None,
-             foot_lock: bool = False, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> dict[str, Any]:  # fmt: skip
+             foot_pinning: bool = True, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> dict[str, Any]:  # fmt: skip
     """Table 2 analogue on `split` (module docstring), plus the text-control check when `paraphrases` is given.
     `generator` replaces the bundle's pipeline (tests use an oracle that returns the real motions);
-    `foot_lock` True measures the bundle with foot locking after MRO (model/foot_contact.py); `rotation_weight`
+    `foot_pinning` False measures the bundle without the served foot pinning (model/foot_contact.py); `rotation_weight`
     is the served restoration's share of rotation-based bone directions (`mro.restore`)."""
     started = time.perf_counter()
     judge = Judge(evaluator_dir)
@@ -525,7 +525,9 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
     if generator is None:
         from .pipeline import Pipeline
 
-        pipeline = Pipeline.from_bundle(bundle, threads=threads, foot_lock=foot_lock, rotation_weight=rotation_weight)
+        pipeline = Pipeline.from_bundle(
+            bundle, threads=threads, foot_pinning=foot_pinning, rotation_weight=rotation_weight
+        )
         generator, model_id, max_frames = pipeline_generator(pipeline), pipeline.model_id, pipeline.max_frames
     train_emb = _train_embeddings(judge, data_dir)
     settings = {}
@@ -538,14 +540,14 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
                 per_repeat[row].append(values)
         settings[setting] = {
             f"real {split} (reference, FID vs train)": _summarise(per_repeat["real"]),
-            f"OmniSkel ({model_id}{', foot lock' if foot_lock else ''})": _summarise(per_repeat["generated"]),
+            f"OmniSkel ({model_id}{'' if foot_pinning else ', no foot pinning'})": _summarise(per_repeat["generated"]),
         }
     report: dict[str, Any] = {
         "kind": "t2m",
         "split": split,
         "motions": len(ds),
         "model_id": model_id,
-        "foot_lock": foot_lock,
+        "foot_pinning": foot_pinning,
         "rotation_weight": describe_rotation_weight(rotation_weight),
         "evaluator": judge.describe(),
         "protocol": asdict(protocol),
@@ -754,7 +756,7 @@ def add_t2m_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bundle", default=None, help="model bundle (default: models/default)")
     _common_arguments(parser)
     parser.add_argument("--mm-samples", type=int, default=None, help="override generations per multimodality text")
-    parser.add_argument("--foot-lock", action="store_true", help="generate with foot locking after MRO")
+    parser.add_argument("--no-foot-pinning", action="store_true", help="generate without the served foot pinning")
 
 
 def add_vae_arguments(parser: argparse.ArgumentParser) -> None:
@@ -799,7 +801,7 @@ def run_t2m(args: argparse.Namespace) -> int:
     for i, split in enumerate(args.split):
         report = eval_t2m(args.bundle or DEFAULT_BUNDLE, args.evaluator, args.data, split, protocol=_protocol(args),
                           paraphrases=args.paraphrases if i == 0 else None, seed=args.seed, threads=args.threads,
-                          foot_lock=args.foot_lock, rotation_weight=_rotation_weight(args))  # fmt: skip
+                          foot_pinning=not args.no_foot_pinning, rotation_weight=_rotation_weight(args))  # fmt: skip
         _finish(report, args.out)
     return 0
 

@@ -1,4 +1,4 @@
-"""Feet and floor after MRO: keeping the decoder's floor contact (on by default) and foot locking (optional).
+"""Feet and floor after MRO: keeping the decoder's floor contact, and pinning planted feet with leg IK.
 
 Floor contact. MRO rebuilds every frame from the predicted root with the requested bone lengths. The decoder's
 root height and leg lengths err together (the bundled SR-VAE on `test` windows decoded to other skeletons:
@@ -8,18 +8,20 @@ legs their true lengths, the feet float, by 2 cm on average with a spread of 12 
 after MRO, so the feet meet the floor where the decoder had them.
 One shift per clip adds no jitter and keeps bone lengths exact.
 
-Foot locking: remove the horizontal foot sliding that the decoder's root trajectory leaves, after MRO.
+Foot pinning (on in the service): hold each planted foot still on the floor by moving only the legs.
 
-The SR-VAE predicts the root velocity and, separately, a contact label for each foot joint (feature channel
-20 on ankles and toes, 1 = the joint is planted during the step t → t+1). Where the two disagree, a planted
-foot slides. Foot locking trusts the contact label: in every step where a foot is planted, the whole body
-is shifted horizontally by the opposite of that foot's horizontal displacement, so the foot stays put; the
-shifts accumulate along the clip. If several feet are planted, the one that moved least is held (the others
-follow as well as the pose allows); in flight steps nothing changes. The accumulated shift is then smoothed in
-time (`LOCK_SMOOTH_FRAMES`): unsmoothed, it jumps where a lock starts or ends, which shows as jerk.
+The SR-VAE decodes the root's path and, separately, the joints relative to it, plus a contact label for each
+foot joint (feature channel 20 on ankles and toes, 1 = the joint is planted during the step t → t+1). The
+small bundled decoder's stance feet keep sliding at 0.5–1 m/s (its locomotion skates in ~90 % of frames, the
+real clips' in 11–28 %). `pin_feet` trusts the contact label: in each contact run an ankle or toe is held at
+the run's median position in the floor plane, easing in and out over `PIN_BLEND_FRAMES` (smoothstep); the
+held path is smoothed (`PIN_SMOOTH_FRAMES`, a Gaussian) and the leg reaches it by two-bone IK from the hip,
+with the knee bent in its old plane and the foot turned to its toe. The root and everything above the hips
+keep their path, so locomotion keeps its travel, and every bone keeps its length (MRO's guarantee).
 
-Only a per-frame translation in the floor plane is added, so pose, bone lengths (MRO's guarantee) and height
-are untouched. A contact label on a foot higher than `max_height` is ignored: a planted foot is on the floor.
+A contact label on a foot higher than `max_height` is ignored: a planted foot is on the floor. An earlier
+version shifted the whole body instead; it cut skating only to 0.58 on locomotion and, by stopping the body,
+turned walks into standing motions for the evaluator.
 """
 
 from __future__ import annotations
@@ -27,13 +29,10 @@ from __future__ import annotations
 import torch
 
 from .features import CONTACT
-from .skeleton import FOOT_JOINTS
+from .skeleton import FOOT_JOINTS, JOINT_INDEX
 
 CONTACT_PROBABILITY = 0.5  # the decoded contact channel estimates P(planted): its loss is a squared error
 MAX_PLANTED_HEIGHT_M = 0.15  # a foot joint above this height is never treated as planted
-# σ (frames) of the Gaussian on the locking shift. On 64 generated `test` clips of the bundled model: no locking
-# skating 0.157 / jitter 40.9 m/s³; raw locking 0.087 / 62.2; σ 1: 0.093 / 44.8; σ 2: 0.098 / 41.7; σ 3: 0.102 / 41.1
-LOCK_SMOOTH_FRAMES = 2.0
 
 
 def smooth_in_time(x: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -54,31 +53,6 @@ def smooth_in_time(x: torch.Tensor, sigma: float) -> torch.Tensor:
     return out.transpose(1, 2).reshape(x.shape)
 
 
-def lock_feet(
-    positions: torch.Tensor,
-    features: torch.Tensor,
-    max_height: float = MAX_PLANTED_HEIGHT_M,
-    smooth: float = LOCK_SMOOTH_FRAMES,
-) -> torch.Tensor:
-    """positions (..., T, 22, 3) metres (y up, floor at 0), features (..., T, 22, 21) denormalised decoder
-    features of the same frames → positions with the planted feet held in place (same shape). smooth: σ in
-    frames of a Gaussian on the body's shift (0: none); the raw shift jumps where locks start and end."""
-    feet = positions[..., list(FOOT_JOINTS), :]  # (..., T, F, 3)
-    contact = features[..., list(FOOT_JOINTS), CONTACT.start] > CONTACT_PROBABILITY  # (..., T, F)
-    low = feet[..., 1] < max_height
-    planted = contact[..., :-1, :] & low[..., :-1, :] & low[..., 1:, :]  # (..., T−1, F): during step t → t+1
-    step = feet[..., 1:, :, :] - feet[..., :-1, :, :]  # (..., T−1, F, 3)
-    slide = step[..., [0, 2]]  # (..., T−1, F, 2) horizontal
-    speed = slide.norm(dim=-1).masked_fill(~planted, float("inf"))
-    held = speed.argmin(dim=-1, keepdim=True)  # (..., T−1, 1): the planted foot that moved least
-    correction = torch.gather(slide, -2, held[..., None].expand(*held.shape, 2)).squeeze(-2)  # (..., T−1, 2)
-    correction = correction * planted.any(dim=-1, keepdim=True).to(correction)
-    offset = -torch.cumsum(correction, dim=-2)  # (..., T−1, 2): shift of frames 1..T−1
-    shift = torch.zeros_like(positions[..., :, 0, :])  # (..., T, 3)
-    shift[..., 1:, 0], shift[..., 1:, 2] = offset[..., 0], offset[..., 1]
-    return positions + smooth_in_time(shift, smooth)[..., None, :]
-
-
 def keep_floor_contact(restored: torch.Tensor, predicted: torch.Tensor) -> torch.Tensor:
     """restored (..., T, 22, 3) after MRO, predicted (..., T, 22, 3) the decoder's positions before it →
     restored shifted vertically, one offset per clip: the median over frames of (lowest predicted foot joint −
@@ -89,3 +63,92 @@ def keep_floor_contact(restored: torch.Tensor, predicted: torch.Tensor) -> torch
     shift = torch.zeros(restored.shape[:-3] + (1, 1, 3), dtype=restored.dtype, device=restored.device)
     shift[..., 1] = lift[..., None, None]
     return restored + shift
+
+
+# ---- foot pinning: planted feet held by two-bone leg IK (the root keeps its path) ----
+
+LEGS = tuple(tuple(JOINT_INDEX[f"{side}_{j}"] for j in ("hip", "knee", "ankle", "foot")) for side in ("left", "right"))
+# Chosen on 96 generated `train` clips of the bundled model (runs of 2026-12-16; skating / jitter m/s³ / action
+# accuracy): no pinning 0.249 / 44.5 / 0.812; blend 3 σ 1: 0.058 / 55.7 / 0.802; blend 5 σ 2: 0.039 / 53.3 /
+# 0.844; blend 5 σ 3: 0.044 / 51.3 / 0.823. A longer blend holds the feet longer, a wider σ adds less jerk.
+PIN_BLEND_FRAMES = 5  # frames over which a pin eases in before a contact and out after it
+PIN_SMOOTH_FRAMES = 2.0  # σ of the Gaussian on the held paths
+
+
+def _pin_weights(planted: torch.Tensor, blend: int) -> tuple[torch.Tensor, ...]:
+    """planted (T,) bool → weight (T,) in [0, 1], nearest (T,) index of the nearest contact run, and the runs'
+    start and end frames (K,): weight 1 inside a run, easing (smoothstep) to 0 over `blend` frames outside."""
+    frames = planted.shape[0]
+    edges = torch.diff(
+        planted.to(torch.int8), prepend=torch.zeros(1, dtype=torch.int8), append=torch.zeros(1, dtype=torch.int8)
+    )
+    starts, ends = (edges == 1).nonzero()[:, 0], (edges == -1).nonzero()[:, 0]  # run k covers starts[k] .. ends[k] − 1
+    t = torch.arange(frames)
+    if len(starts) == 0:
+        return torch.zeros(frames), torch.full((frames,), -1), starts, ends
+    gap = torch.clamp(starts[None] - t[:, None], min=0) + torch.clamp(t[:, None] - (ends[None] - 1), min=0)  # (T, K)
+    distance, nearest = gap.min(dim=1)
+    ramp = torch.clamp(1 - distance / (blend + 1), min=0)
+    weight = ramp * ramp * (3 - 2 * ramp)  # smoothstep: no velocity jump where the pin starts or ends
+    return weight, nearest, starts, ends
+
+
+def _pinned_path(joint: torch.Tensor, planted: torch.Tensor, blend: int) -> torch.Tensor:
+    """joint (T, 3) → the same path with its horizontal position held at each contact run's median, eased
+    in and out; heights are kept."""
+    weight, nearest, starts, ends = _pin_weights(planted, blend)
+    if len(starts) == 0:
+        return joint
+    anchors = torch.stack([joint[a:b, [0, 2]].median(dim=0).values for a, b in zip(starts.tolist(), ends.tolist())])
+    out = joint.clone()
+    w = weight.to(joint)[:, None]
+    out[:, [0, 2]] = w * anchors[nearest] + (1 - w) * joint[:, [0, 2]]
+    return out
+
+
+def _two_bone_ik(hip: torch.Tensor, knee: torch.Tensor, ankle: torch.Tensor, target: torch.Tensor,
+                 thigh: torch.Tensor, shin: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    """New (knee, ankle), each (T, 3), with the hip fixed, the ankle as close to `target` as the leg reaches,
+    both bone lengths exact and the knee bent in the plane of its old bend."""
+    reach = target - hip
+    u = reach / reach.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    d = reach.norm(dim=-1).clamp(min=(thigh - shin).abs() + 1e-6, max=(thigh + shin) * (1 - 1e-6))[:, None]
+    old = knee - hip
+    old_axis = (ankle - hip) / (ankle - hip).norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    bend = old - (old * old_axis).sum(-1, keepdim=True) * old_axis  # the knee's offset from the old hip–ankle line
+    bend = bend - (bend * u).sum(-1, keepdim=True) * u
+    forward = torch.tensor([0.0, 0.0, 1.0], dtype=hip.dtype).expand_as(bend)
+    forward = forward - (forward * u).sum(-1, keepdim=True) * u
+    bend = torch.where(bend.norm(dim=-1, keepdim=True) > 1e-6, bend, forward)
+    bend = bend / bend.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    along = (thigh**2 - shin**2 + d**2) / (2 * d)
+    out = (thigh**2 - along**2).clamp_min(0).sqrt()
+    return hip + u * along + bend * out, hip + u * d
+
+
+def pin_feet(positions: torch.Tensor, features: torch.Tensor, lengths: torch.Tensor,
+             max_height: float = MAX_PLANTED_HEIGHT_M, blend: int = PIN_BLEND_FRAMES,
+             smooth: float = PIN_SMOOTH_FRAMES) -> torch.Tensor:  # fmt: skip
+    """positions (T, 22, 3) of one clip after MRO, features (T, 22, 21) its denormalised decoder features,
+    lengths (22,) → positions with each planted ankle and toe held in place in the floor plane, by moving only
+    the legs: two-bone IK from the hip to the ankle, then the foot turned to its toe. The root and everything
+    above the hips keep their path, and every bone keeps its length.
+
+    A joint is planted where the decoder's contact label says so (> CONTACT_PROBABILITY) and it is below
+    `max_height`; it is held at the median of each contact run, easing in and out over `blend` frames, and
+    the held path is smoothed by a Gaussian of σ = `smooth` frames."""
+    out = positions.clone()
+    contact = features[:, :, CONTACT.start] > CONTACT_PROBABILITY
+    low = positions[:, :, 1] < max_height
+    lengths = torch.as_tensor(lengths, dtype=positions.dtype)
+    for hip, knee, ankle, toe in LEGS:
+        if not (planted := contact[:, [ankle, toe]] & low[:, [ankle, toe]]).any():
+            continue  # nothing to hold: the leg stays exactly as it is
+        ankle_target = smooth_in_time(_pinned_path(positions[:, ankle], planted[:, 0], blend), smooth)
+        new_knee, new_ankle = _two_bone_ik(positions[:, hip], positions[:, knee], positions[:, ankle], ankle_target,
+                                           lengths[knee], lengths[ankle])  # fmt: skip
+        toe_target = _pinned_path(positions[:, toe] + new_ankle - positions[:, ankle], planted[:, 1], blend)
+        foot = toe_target - new_ankle
+        out[:, knee], out[:, ankle] = new_knee, new_ankle
+        out[:, toe] = new_ankle + lengths[toe] * foot / foot.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    return out

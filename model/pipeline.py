@@ -6,7 +6,7 @@ Paper §3.4, one batched function for the CLI and the service:
     masked transformer: all-[MASK] (B, N) → `steps` rounds of CFG logits → sample → keep the confident
     residual transformer: layers 1..Q−1, one CFG pass each                        → indices (B, N, Q)
     SR-VAE decoder with each request's own skeleton features → (B, 4N, 22, 21) normalised features
-    denormalise → joint positions (RIC) → MRO with the skeleton's bone lengths (→ foot locking) → crop
+    denormalise → joint positions (RIC) → MRO with the skeleton's bone lengths → crop → foot pinning (leg IK)
 
 CFG is one forward over [conditional; unconditional] rows. Every random draw of request i comes from its
 own `torch.Generator` (seeded by the request), with shapes that depend on that request only, so a request
@@ -32,7 +32,7 @@ import torch
 
 from .bundle import Bundle, load_bundle
 from .features import positions_from_features, skeleton_features
-from .foot_contact import lock_feet
+from .foot_contact import pin_feet
 from .mask_transformer import cosine_schedule
 from .mro import SERVED_ROTATION_WEIGHT, restore, rotation_bone_vectors, uses_rotations
 from .skeleton import NUM_JOINTS, Skeleton
@@ -267,13 +267,12 @@ class Pipeline:
     Restoration is `mro.restore`: MRO on bone directions mixed with the rotation-based restoration's
     (`rotation_weight`, default `mro.SERVED_ROTATION_WEIGHT`), then the feet back on the floor where the decoder
     had them.
-    foot_lock True adds foot locking after that (model/foot_contact.py). It is off by default: on the bundled
-    model it cuts foot skating but also the travel of locomotion, and the evaluator's R-precision with it."""
+    foot_pinning (on by default) then holds each planted foot still with leg IK (`foot_contact.pin_feet`)."""
 
     def __init__(self, bundle: Bundle, device: str | torch.device | None = None, threads: int | None = None,
-                 foot_lock: bool = False, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT):  # fmt: skip
+                 foot_pinning: bool = True, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT):  # fmt: skip
         self.device = pick_device(device)
-        self.foot_lock = foot_lock
+        self.foot_pinning = foot_pinning
         self.rotation_weight = rotation_weight
         self.threads = configure_threads(threads) if self.device.type == "cpu" else torch.get_num_threads()
         self.bundle = bundle
@@ -288,9 +287,9 @@ class Pipeline:
 
     @classmethod
     def from_bundle(cls, path: str | Path, device: str | None = None, threads: int | None = None,
-                    foot_lock: bool = False, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> Pipeline:  # fmt: skip
-        return cls(load_bundle(path, device=pick_device(device)), device=device, threads=threads, foot_lock=foot_lock,
-                   rotation_weight=rotation_weight)  # fmt: skip
+                    foot_pinning: bool = True, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> Pipeline:  # fmt: skip
+        return cls(load_bundle(path, device=pick_device(device)), device=device, threads=threads,
+                   foot_pinning=foot_pinning, rotation_weight=rotation_weight)  # fmt: skip
 
     def generate(
         self,
@@ -439,10 +438,9 @@ class Pipeline:
 
     def _mro_stage(self, batch: _Batch) -> None:
         """Joint positions from the features, `mro.restore` (MRO to the exact bone lengths on directions mixed
-        with the rotation-based restoration's, the feet back on the floor), then foot locking (a horizontal
-        shift per frame; lengths stay exact): vectorised over the batch, each clip padded in time with its last
-        frame. `restore` sees each clip's real frames and locking runs on each clip's own frames, so the padding
-        never reaches real frames."""
+        with the rotation-based restoration's, the feet back on the floor), then foot pinning (leg IK; lengths stay
+        exact). `restore` is vectorised over the batch, each clip padded in time with its last frame, and sees
+        each clip's real frames; pinning runs on each clip's own frames, so the padding never reaches them."""
         longest = max(batch.frames)
         padded = torch.zeros((len(batch), longest) + batch.features[0].shape[1:], device=self.device)
         for k, f in enumerate(batch.features):
@@ -455,5 +453,7 @@ class Pipeline:
         positions = restore(positions_from_features(padded), batch.bone_lengths, batch.frames, rotation_bones,
                             self.rotation_weight)  # fmt: skip
         batch.positions = [positions[k, :f] for k, f in enumerate(batch.frames)]
-        if self.foot_lock:  # per clip: the lock's smoothing must see real frames only
-            batch.positions = [lock_feet(p, padded[k, : len(p)]) for k, p in enumerate(batch.positions)]
+        if self.foot_pinning:  # per clip: contact runs and smoothing must see real frames only
+            batch.positions = [
+                pin_feet(p, padded[k, : len(p)], batch.bone_lengths[k]) for k, p in enumerate(batch.positions)
+            ]

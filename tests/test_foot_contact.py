@@ -1,13 +1,13 @@
-"""Feet after MRO (model/foot_contact.py): floor contact is kept; planted feet stay put; nothing else about
-the pose changes."""
+"""Feet after MRO (model/foot_contact.py): floor contact is kept; planted feet stay put by moving the legs
+alone; bone lengths stay exact."""
 
 import torch
 
 from omniskel.model.features import CONTACT
-from omniskel.model.foot_contact import keep_floor_contact, lock_feet
-from omniskel.model.kinematics import bone_vectors
+from omniskel.model.foot_contact import keep_floor_contact, pin_feet
+from omniskel.model.kinematics import bone_vectors, rebuild_from_directions
 from omniskel.model.mro import motion_restoration
-from omniskel.model.skeleton import FOOT_JOINTS, presets
+from omniskel.model.skeleton import FOOT_JOINTS, REST_DIRECTIONS, presets
 
 LEFT_ANKLE, LEFT_FOOT = FOOT_JOINTS[0], FOOT_JOINTS[1]
 
@@ -23,58 +23,62 @@ def sliding_clip(frames: int = 12) -> tuple[torch.Tensor, torch.Tensor]:
     return pose + glide, torch.zeros(frames, 22, 21)
 
 
-def test_planted_foot_is_held_and_pose_is_kept():
-    positions, features = sliding_clip()
-    features[:, LEFT_ANKLE, CONTACT] = 1.0
-    locked = lock_feet(positions, features, smooth=0)
-    ankle = locked[:, LEFT_ANKLE, [0, 2]]
-    assert torch.allclose(ankle, ankle[:1].expand_as(ankle), atol=1e-6)
-    assert torch.allclose(bone_vectors(locked), bone_vectors(positions), atol=1e-6)  # same pose and lengths
-    assert torch.equal(locked[..., 1], positions[..., 1])  # heights untouched
+def walking_clip(frames: int = 30, step: float = 0.03) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The default skeleton standing with knees slightly bent, gliding +x by `step` metres per frame (its feet
+    slide along); exact bone lengths; contact features all 0. Returns (positions (T, 22, 3), features, lengths)."""
+    lengths = torch.from_numpy(presets()["default"].bone_lengths).float()
+    directions = torch.as_tensor(REST_DIRECTIONS).float().clone()
+    for knee, ankle in ((4, 7), (5, 8)):  # thigh forward-down, shin back-down: a bent knee
+        directions[knee] = torch.nn.functional.normalize(torch.tensor([0.0, -1.0, 0.25]), dim=0)
+        directions[ankle] = torch.nn.functional.normalize(torch.tensor([0.0, -1.0, -0.25]), dim=0)
+    pose = rebuild_from_directions(directions, lengths, torch.zeros(3))
+    pose[:, 1] -= pose[list(FOOT_JOINTS), 1].min() - 0.01  # feet 1 cm above the floor
+    glide = torch.zeros(frames, 1, 3)
+    glide[:, 0, 0] = step * torch.arange(frames)
+    return pose + glide, torch.zeros(frames, 22, 21), lengths
 
 
-def test_no_contact_or_lifted_foot_changes_nothing():
-    positions, features = sliding_clip()
-    assert torch.equal(lock_feet(positions, features), positions)
+def test_a_planted_foot_is_held_by_the_leg_alone():
+    """pin_feet: inside a contact run (past the ease-in) the left ankle and toe stay put in the floor plane
+    while the body glides on; only the left leg moves, and every bone keeps its length."""
+    from omniskel.model.foot_contact import PIN_BLEND_FRAMES, PIN_SMOOTH_FRAMES
+
+    positions, features, lengths = walking_clip(50, step=0.015)  # the leg reaches ±15 cm around the hold
+    features[15:35, [LEFT_ANKLE, LEFT_FOOT], CONTACT] = 1.0
+    pinned = pin_feet(positions, features, lengths)
+    settle = int(3 * PIN_SMOOTH_FRAMES)  # the smoothed held path is flat once the kernel sees only the run
+    for joint in (LEFT_ANKLE, LEFT_FOOT):
+        held = pinned[15 + settle : 35 - settle, joint, [0, 2]]
+        assert (held - held[:1]).abs().max() < 1e-3, joint
+    assert (positions[15:35, LEFT_ANKLE, 0] - positions[15, LEFT_ANKLE, 0]).abs().max() > 0.25  # it slid before
+    left_leg = [4, 7, 10]  # knee, ankle, toe: the hip stays
+    others = [j for j in range(22) if j not in left_leg]
+    assert torch.equal(pinned[:, others], positions[:, others])
+    before = 15 - PIN_BLEND_FRAMES - settle - 1  # frames the eased, smoothed pin never reaches
+    assert torch.allclose(pinned[:before], positions[:before], atol=1e-6)
+    bones = bone_vectors(pinned).norm(dim=-1)[:, 1:]
+    assert torch.allclose(bones, lengths[1:].expand_as(bones), atol=1e-5)
+
+
+def test_no_contact_or_a_lifted_foot_changes_nothing():
+    positions, features, lengths = walking_clip()
+    assert torch.equal(pin_feet(positions, features, lengths), positions)
     features[:, LEFT_ANKLE, CONTACT] = 1.0
     lifted = positions.clone()
     lifted[..., 1] += 0.5  # a contact label on a foot in the air is ignored
-    assert torch.equal(lock_feet(lifted, features), lifted)
+    assert torch.equal(pin_feet(lifted, features, lengths), lifted)
 
 
-def test_contact_only_in_later_frames_leaves_earlier_frames():
-    positions, features = sliding_clip()
-    features[6:, LEFT_FOOT, CONTACT] = 1.0
-    locked = lock_feet(positions, features, smooth=0)
-    assert torch.equal(locked[:7], positions[:7])  # the first locked step is 6 → 7
-    foot = locked[6:, LEFT_FOOT, [0, 2]]
-    assert torch.allclose(foot, foot[:1].expand_as(foot), atol=1e-6)
+def test_pinning_cuts_skating_without_adding_jerk_beyond_the_real_motions_level():
+    """On the gliding clip with both feet planted throughout, the skating ratio drops from every step to none,
+    and the pinned legs' jerk stays small (the eases are smoothstep, the held paths smoothed)."""
+    from omniskel.model.metrics import foot_skating_ratio, jitter
 
-
-def test_smoothed_lock_takes_the_jerk_out_of_the_lock_start():
-    """The default shift smoothing (σ = LOCK_SMOOTH_FRAMES) eases into a lock instead of stopping the body
-    dead: far less jerk than the raw lock, and once eased in the foot is held as firmly."""
-    from omniskel.model.foot_contact import LOCK_SMOOTH_FRAMES
-    from omniskel.model.metrics import jitter
-
-    positions, features = sliding_clip(frames=30)
-    features[10:, LEFT_FOOT, CONTACT] = 1.0
-    raw, smoothed = lock_feet(positions, features, smooth=0), lock_feet(positions, features)
-    assert float(jitter(smoothed)) < 0.5 * float(jitter(raw))
-    settled = 10 + int(3 * LOCK_SMOOTH_FRAMES) + 1
-    foot = smoothed[settled:, LEFT_FOOT, [0, 2]]
-    assert torch.allclose(foot, foot[:1].expand_as(foot), atol=1e-3)
-    assert torch.allclose(bone_vectors(smoothed), bone_vectors(positions), atol=1e-6)
-
-
-def test_batched_equals_single():
-    positions, features = sliding_clip()
-    features[::2, LEFT_ANKLE, CONTACT] = 1.0
-    batch = torch.stack((positions, positions.flip(0)))
-    feats = torch.stack((features, features.flip(0)))
-    out = lock_feet(batch, feats)
-    assert torch.allclose(out[0], lock_feet(positions, features))
-    assert torch.allclose(out[1], lock_feet(positions.flip(0), features.flip(0)))
+    positions, features, lengths = walking_clip(40)
+    features[:, list(FOOT_JOINTS), CONTACT] = 1.0
+    pinned = pin_feet(positions, features, lengths)
+    assert float(foot_skating_ratio(positions)) == 1.0 and float(foot_skating_ratio(pinned)) == 0.0
+    assert float(jitter(pinned)) < 5.0  # m/s³; real motions average ~59
 
 
 def test_floor_contact_puts_the_feet_back_where_the_decoder_had_them():
