@@ -14,7 +14,7 @@ The SR-VAE decodes the root's path and, separately, the joints relative to it, p
 foot joint (feature channel 20 on ankles and toes, 1 = the joint is planted during the step t → t+1). The
 small bundled decoder's stance feet keep sliding at 0.5–1 m/s (its locomotion skates in ~90 % of frames, the
 real clips' in 11–28 %). `pin_feet` trusts the contact label: in each contact run an ankle or toe is held at
-the run's median position in the floor plane, easing in and out over `PIN_BLEND_FRAMES` (smoothstep); the
+the run's mean position in the floor plane, easing in and out over `PIN_BLEND_FRAMES` (smoothstep); the
 held path is smoothed (`PIN_SMOOTH_FRAMES`, a Gaussian) and the leg reaches it by two-bone IK from the hip,
 with the knee bent in its old plane and the foot turned to its toe. The root and everything above the hips
 keep their path, so locomotion keeps its travel, and every bone keeps its length (MRO's guarantee).
@@ -70,49 +70,46 @@ def keep_floor_contact(restored: torch.Tensor, predicted: torch.Tensor) -> torch
 LEGS = tuple(tuple(JOINT_INDEX[f"{side}_{j}"] for j in ("hip", "knee", "ankle", "foot")) for side in ("left", "right"))
 # Chosen on 96 generated `train` clips of the bundled model (runs of 2026-12-16; skating / jitter m/s³ / action
 # accuracy): no pinning 0.249 / 44.5 / 0.812; blend 3 σ 1: 0.058 / 55.7 / 0.802; blend 5 σ 2: 0.039 / 53.3 /
-# 0.844; blend 5 σ 3: 0.044 / 51.3 / 0.823. A longer blend holds the feet longer, a wider σ adds less jerk.
+# 0.844; blend 5 σ 3: 0.044 / 51.3 / 0.823 (runs held the median; the mean, as now, gave 0.039 / 53.4 / 0.823).
+# A longer blend holds the feet longer, a wider σ adds less jerk.
 PIN_BLEND_FRAMES = 5  # frames over which a pin eases in before a contact and out after it
 PIN_SMOOTH_FRAMES = 2.0  # σ of the Gaussian on the held paths
 
 
-def _pin_weights(planted: torch.Tensor, blend: int) -> tuple[torch.Tensor, ...]:
-    """planted (T,) bool → weight (T,) in [0, 1], nearest (T,) index of the nearest contact run, and the runs'
-    start and end frames (K,): weight 1 inside a run, easing (smoothstep) to 0 over `blend` frames outside."""
-    frames = planted.shape[0]
-    edges = torch.diff(
-        planted.to(torch.int8), prepend=torch.zeros(1, dtype=torch.int8), append=torch.zeros(1, dtype=torch.int8)
-    )
-    starts, ends = (edges == 1).nonzero()[:, 0], (edges == -1).nonzero()[:, 0]  # run k covers starts[k] .. ends[k] − 1
-    t = torch.arange(frames)
-    if len(starts) == 0:
-        return torch.zeros(frames), torch.full((frames,), -1), starts, ends
-    gap = torch.clamp(starts[None] - t[:, None], min=0) + torch.clamp(t[:, None] - (ends[None] - 1), min=0)  # (T, K)
-    distance, nearest = gap.min(dim=1)
+def _pinned_paths(joints: torch.Tensor, planted: torch.Tensor, blend: int) -> torch.Tensor:
+    """joints (T, J, 3), planted (T, J) bool → the same paths, each held in the floor plane at the mean of its
+    contact run inside a run and eased (smoothstep) to its own path over `blend` frames outside; heights kept."""
+    frames = joints.shape[0]
+    t = torch.arange(frames)[:, None].expand(planted.shape)  # (T, J)
+    last = torch.where(planted, t, -frames).cummax(dim=0).values  # last planted frame ≤ t (far away if none)
+    following = torch.where(planted, t, 2 * frames).flip(0).cummin(dim=0).values.flip(0)  # first planted ≥ t
+    nearest = torch.where(t - last <= following - t, last, following).clamp(0, frames - 1)  # (T, J)
+    distance = torch.minimum(t - last, following - t)
     ramp = torch.clamp(1 - distance / (blend + 1), min=0)
-    weight = ramp * ramp * (3 - 2 * ramp)  # smoothstep: no velocity jump where the pin starts or ends
-    return weight, nearest, starts, ends
-
-
-def _pinned_path(joint: torch.Tensor, planted: torch.Tensor, blend: int) -> torch.Tensor:
-    """joint (T, 3) → the same path with its horizontal position held at each contact run's median, eased
-    in and out; heights are kept."""
-    weight, nearest, starts, ends = _pin_weights(planted, blend)
-    if len(starts) == 0:
-        return joint
-    anchors = torch.stack([joint[a:b, [0, 2]].median(dim=0).values for a, b in zip(starts.tolist(), ends.tolist())])
-    out = joint.clone()
-    w = weight.to(joint)[:, None]
-    out[:, [0, 2]] = w * anchors[nearest] + (1 - w) * joint[:, [0, 2]]
+    weight = (ramp * ramp * (3 - 2 * ramp)).to(joints)[..., None]  # (T, J, 1); smoothstep: no velocity jump
+    run = torch.cumsum(planted & ~torch.cat((planted[:1] & False, planted[:-1])), dim=0) - 1  # (T, J) run index
+    runs = int(run.max()) + 1 if planted.any() else 1
+    slot = (run + runs * torch.arange(planted.shape[1]))[planted]  # (P,) one slot per (joint, run)
+    sums = torch.zeros(runs * planted.shape[1], 2, dtype=joints.dtype).index_add_(0, slot, joints[..., [0, 2]][planted])
+    counts = torch.zeros(runs * planted.shape[1], dtype=joints.dtype).index_add_(
+        0, slot, torch.ones_like(slot, dtype=joints.dtype)
+    )
+    anchors = sums / counts.clamp_min(1)[:, None]
+    source = run.gather(0, nearest) + runs * torch.arange(planted.shape[1])  # (T, J) slot of the nearest run
+    out = joints.clone()
+    out[..., [0, 2]] = weight * anchors[source] + (1 - weight) * joints[..., [0, 2]]
     return out
 
 
 def _two_bone_ik(hip: torch.Tensor, knee: torch.Tensor, ankle: torch.Tensor, target: torch.Tensor,
                  thigh: torch.Tensor, shin: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
-    """New (knee, ankle), each (T, 3), with the hip fixed, the ankle as close to `target` as the leg reaches,
-    both bone lengths exact and the knee bent in the plane of its old bend."""
+    """New (knee, ankle), each (..., 3), with the hip fixed, the ankle as close to `target` as the leg reaches,
+    both bone lengths exact and the knee bent in the plane of its old bend. thigh, shin: (..., 1) lengths."""
     reach = target - hip
     u = reach / reach.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-    d = reach.norm(dim=-1).clamp(min=(thigh - shin).abs() + 1e-6, max=(thigh + shin) * (1 - 1e-6))[:, None]
+    d = torch.maximum(
+        torch.minimum(reach.norm(dim=-1, keepdim=True), (thigh + shin) * (1 - 1e-6)), (thigh - shin).abs() + 1e-6
+    )
     old = knee - hip
     old_axis = (ankle - hip) / (ankle - hip).norm(dim=-1, keepdim=True).clamp_min(1e-9)
     bend = old - (old * old_axis).sum(-1, keepdim=True) * old_axis  # the knee's offset from the old hip–ankle line
@@ -135,20 +132,22 @@ def pin_feet(positions: torch.Tensor, features: torch.Tensor, lengths: torch.Ten
     above the hips keep their path, and every bone keeps its length.
 
     A joint is planted where the decoder's contact label says so (> CONTACT_PROBABILITY) and it is below
-    `max_height`; it is held at the median of each contact run, easing in and out over `blend` frames, and
+    `max_height`; it is held at the mean of each contact run, easing in and out over `blend` frames, and
     the held path is smoothed by a Gaussian of σ = `smooth` frames."""
-    out = positions.clone()
     contact = features[:, :, CONTACT.start] > CONTACT_PROBABILITY
     low = positions[:, :, 1] < max_height
     lengths = torch.as_tensor(lengths, dtype=positions.dtype)
-    for hip, knee, ankle, toe in LEGS:
-        if not (planted := contact[:, [ankle, toe]] & low[:, [ankle, toe]]).any():
-            continue  # nothing to hold: the leg stays exactly as it is
-        ankle_target = smooth_in_time(_pinned_path(positions[:, ankle], planted[:, 0], blend), smooth)
-        new_knee, new_ankle = _two_bone_ik(positions[:, hip], positions[:, knee], positions[:, ankle], ankle_target,
-                                           lengths[knee], lengths[ankle])  # fmt: skip
-        toe_target = _pinned_path(positions[:, toe] + new_ankle - positions[:, ankle], planted[:, 1], blend)
-        foot = toe_target - new_ankle
-        out[:, knee], out[:, ankle] = new_knee, new_ankle
-        out[:, toe] = new_ankle + lengths[toe] * foot / foot.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    hip, knee, ankle, toe = (list(j) for j in zip(*LEGS))  # joint lists, one entry per leg
+    planted = contact & low
+    ankle_target = _pinned_paths(positions[:, ankle], planted[:, ankle], blend)  # (T, 2, 3)
+    ankle_target = smooth_in_time(ankle_target.reshape(len(positions), -1), smooth).view(ankle_target.shape)
+    new_knee, new_ankle = _two_bone_ik(positions[:, hip], positions[:, knee], positions[:, ankle], ankle_target,
+                                       lengths[knee][:, None], lengths[ankle][:, None])  # fmt: skip
+    toe_target = _pinned_paths(positions[:, toe] + new_ankle - positions[:, ankle], planted[:, toe], blend)
+    foot = toe_target - new_ankle
+    new_toe = new_ankle + lengths[toe][:, None] * foot / foot.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    held = (planted[:, ankle] | planted[:, toe]).any(dim=0)  # (2,) legs with anything to hold
+    out = positions.clone()
+    for leg in held.nonzero()[:, 0].tolist():  # a leg with nothing to hold stays exactly as it is
+        out[:, knee[leg]], out[:, ankle[leg]], out[:, toe[leg]] = new_knee[:, leg], new_ankle[:, leg], new_toe[:, leg]
     return out

@@ -70,11 +70,11 @@ def test_no_contact_or_a_lifted_foot_changes_nothing():
 
 
 def test_pinning_cuts_skating_without_adding_jerk_beyond_the_real_motions_level():
-    """On the gliding clip with both feet planted throughout, the skating ratio drops from every step to none,
-    and the pinned legs' jerk stays small (the eases are smoothstep, the held paths smoothed)."""
+    """On the gliding clip with both feet planted throughout (12 frames: the held feet stay within the legs'
+    reach), the skating ratio drops from every step to none, and the pinned legs' jerk stays small."""
     from omniskel.model.metrics import foot_skating_ratio, jitter
 
-    positions, features, lengths = walking_clip(40)
+    positions, features, lengths = walking_clip(12)
     features[:, list(FOOT_JOINTS), CONTACT] = 1.0
     pinned = pin_feet(positions, features, lengths)
     assert float(foot_skating_ratio(positions)) == 1.0 and float(foot_skating_ratio(pinned)) == 0.0
