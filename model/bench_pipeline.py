@@ -168,5 +168,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         report = benchmark_sizes(args.sizes, args.batch_sizes, **options)
     if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=2, default=str) + "\n")
     return 0
