@@ -61,7 +61,8 @@ class PipelineLike(Protocol):
 def load_pipeline(settings: Settings) -> PipelineLike:
     """The configured bundle, loaded on the configured device (blocking: call it off the event loop)."""
     device = None if settings.device == "auto" else settings.device
-    return Pipeline.from_bundle(settings.resolve_bundle(), device=device, threads=settings.threads or None)
+    return Pipeline.from_bundle(settings.resolve_bundle(), device=device, threads=settings.threads or None,
+                                foot_pinning=settings.foot_pinning)  # fmt: skip
 
 
 def _is_oom(exc: BaseException) -> bool:

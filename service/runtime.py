@@ -79,6 +79,7 @@ class Runtime:
                 "max_queue": s.max_queue,
             },
             "limits": {"max_body_bytes": s.max_body_bytes, "default_deadline_s": s.default_deadline_s},
+            "restoration": {"foot_pinning": s.foot_pinning},
             "auth": bool(self.api_keys),
             "engine": self.engine.snapshot(),
         }

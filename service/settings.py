@@ -61,6 +61,9 @@ class Settings(BaseSettings):
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="auto = cuda when available, else cpu.")
     threads: int = Field(0, ge=0, description="torch intra-op threads; 0 = torch's default.")
     warmup: bool = Field(True, description="Run one real generation per length bucket before reporting ready.")
+    foot_pinning: bool = Field(
+        True, description="Hold planted feet still with leg IK after MRO (foot_contact.pin_feet)."
+    )
 
     # batching and admission
     max_batch_size: int = Field(8, ge=1, description="Most requests in one pipeline call.")

@@ -52,3 +52,12 @@ def test_contract_lists_every_field_and_probe():
         "/v2/health/live",
         "/v2/health/ready",
     }
+
+
+def test_foot_pinning_is_a_served_knob(monkeypatch, tiny_bundle):
+    """OMNISKEL_FOOT_PINNING reaches the pipeline the engine loads (on unless set off)."""
+    from omniskel.service.engine import load_pipeline
+
+    assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).foot_pinning is True
+    monkeypatch.setenv("OMNISKEL_FOOT_PINNING", "false")
+    assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).foot_pinning is False
