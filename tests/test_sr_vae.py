@@ -299,7 +299,7 @@ def test_loss_decreases_when_overfitting_one_batch(tiny_dataset):
 
 def test_contact_loss_is_minimised_by_the_contact_probability():
     """Where 70 % of the steps are planted, predicting 0.7 must cost less than predicting "always planted"
-    (an L1 term would prefer the majority label, which leaves foot locking nothing to work with)."""
+    (an L1 term would prefer the majority label, which leaves foot pinning nothing to work with)."""
     from omniskel.model.features import CONTACT, MOTION_DIM, NUM_JOINTS, Normalizer
     from omniskel.model.skeleton import FOOT_JOINTS
     from omniskel.model.sr_vae import SRVAEOutput
