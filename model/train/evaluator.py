@@ -134,7 +134,7 @@ def train_evaluator(config_path: str | Path, data_dir: str | Path, out_dir: str 
         scheduler.step()
         log.advance(step, {"loss": f"{float(losses['loss'].detach()):.3f}"})
         if step % cfg.log_every == 0:
-            log.log(step, {k: float(v) for k, v in losses.items()}, "train")
+            log.log(step, {k: float(v.detach()) for k, v in losses.items()}, "train")
     model.eval()
     report = {
         "train_steps": cfg.max_steps,
