@@ -717,6 +717,16 @@ def render_markdown(report: dict[str, Any]) -> str:
         lines += [
             f"| {n} | {r['accuracy']:.3f} | {r['skeleton_error_mm']:.4f} |" for n, r in tc["per_skeleton"].items()
         ]
+        names = list(tc["per_action"])
+        lines += [
+            "",
+            "Accuracy per action:",
+            "",
+            "| Action | " + " | ".join(names) + " |",
+            "|---" * (len(names) + 1) + "|",
+        ]
+        lines += [f"| {a} | " + " | ".join(f"{tc['per_action'][n][a]:.2f}" for n in names) + " |"
+                  for a in tc["per_action"][names[0]]]  # fmt: skip
     lines += ["", "## Quality bars (issue 7)", "", "| Bar | Value | Threshold | Pass |", "|---|---|---|---|"]
     lines += [f"| {b['bar']} | {b['value']:.4g} {b['unit']} | {b['threshold']:.4g} | {'yes' if b['pass'] else 'NO'} |"
               for b in report["bars"]]  # fmt: skip

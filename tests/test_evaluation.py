@@ -98,7 +98,8 @@ def test_eval_t2m_quick_on_a_random_bundle(tiny_dataset, evaluator_dir, bundle_d
     json_path, md_path = ev.write_report(report, tmp_path)
     assert json.loads(json_path.read_text())["kind"] == "t2m"
     text = md_path.read_text()
-    assert "project evaluator" in text and "## Random skeletons" in text and text.count("| asymmetric |") == 2
+    assert "project evaluator" in text and "## Random skeletons" in text and text.count("\n| asymmetric | ") == 2
+    assert text.count("| Action | default | child | tall_adult | asymmetric |") == 2 and "| walk | " in text
     assert text.count("| OmniSkel (omniskel-tiny-untrained-") == 2
 
 
