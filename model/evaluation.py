@@ -42,7 +42,6 @@ from .bundle import CONFIG_DIR
 from .dataset.loader import PairBatch, SkeleMotion
 from .evaluator import DEFAULT_EVALUATOR, evaluator_features
 from .features import motion_features, positions_from_features, skeleton_features
-from .foot_contact import pin_feet
 from .kinematics import repose
 from .metrics import (
     diversity,
@@ -57,14 +56,7 @@ from .metrics import (
     r_precision,
     skeleton_error_mm,
 )
-from .mro import (
-    SERVED_ROTATION_WEIGHT,
-    motion_restoration,
-    restore,
-    rotation_bone_vectors,
-    rotation_restoration,
-    uses_rotations,
-)
+from .mro import SERVED_ROTATION_WEIGHT, motion_restoration, rotation_restoration, served_restoration
 from .skeleton import JOINT_NAMES, Skeleton, resolve_skeleton
 from .sr_vae import SRVAE
 from .text_encoder import CachedTextEncoder, build_text_encoder
@@ -280,17 +272,14 @@ def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], d
         truth = positions_from_features(normalizer.denormalize(x.target).cpu())
         lengths = x.lengths_tgt.cpu()
         position_based = positions_from_features(pred)
-        rotation_bones = (
-            rotation_bone_vectors(pred, lengths, rotation_weight) if uses_rotations(rotation_weight) else None
-        )
         rows = {
             "truth": truth,
             RESTORATIONS[0]: position_based,
             RESTORATIONS[1]: rotation_restoration(pred, lengths),
             RESTORATIONS[2]: motion_restoration(position_based, lengths),
         }
-        served = restore(position_based, lengths, rotation_bones=rotation_bones, rotation_weight=rotation_weight)
-        rows[RESTORATIONS[3]] = torch.stack([pin_feet(p, f, s) for p, f, s in zip(served, pred, lengths)])
+        served = served_restoration(position_based, pred, lengths, [pred.shape[1]] * len(group), rotation_weight)
+        rows[RESTORATIONS[3]] = torch.stack(served)
         for name, positions in rows.items():
             for k, i in enumerate(group):
                 out[name][i] = (positions[k], lengths[k])

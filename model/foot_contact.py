@@ -37,8 +37,8 @@ MAX_PLANTED_HEIGHT_M = 0.15  # a foot joint above this height is never treated a
 
 def smooth_in_time(x: torch.Tensor, sigma: float) -> torch.Tensor:
     """x (..., T, C) filtered along T by a Gaussian of `sigma` frames; sigma 0: unchanged. The ends are
-    extended by point reflection (2·x_end − mirrored x), which keeps a steady drift going: a lock held to the
-    clip's end stays held."""
+    extended by point reflection (2·x_end − mirrored x), which keeps a steady drift going: a foot held to
+    the clip's end stays held."""
     radius = min(int(3 * sigma + 0.5), x.shape[-2] - 1)
     if sigma <= 0 or radius < 1:
         return x
@@ -87,15 +87,17 @@ def _pinned_paths(joints: torch.Tensor, planted: torch.Tensor, blend: int) -> to
     distance = torch.minimum(t - last, following - t)
     ramp = torch.clamp(1 - distance / (blend + 1), min=0)
     weight = (ramp * ramp * (3 - 2 * ramp)).to(joints)[..., None]  # (T, J, 1); smoothstep: no velocity jump
-    run = torch.cumsum(planted & ~torch.cat((planted[:1] & False, planted[:-1])), dim=0) - 1  # (T, J) run index
+    starts = planted & ~torch.cat((torch.zeros_like(planted[:1]), planted[:-1]))  # first frame of each run
+    run = torch.cumsum(starts, dim=0) - 1  # (T, J) index of the run so far, per joint
     runs = int(run.max()) + 1 if planted.any() else 1
-    slot = (run + runs * torch.arange(planted.shape[1]))[planted]  # (P,) one slot per (joint, run)
+    first_slot = runs * torch.arange(planted.shape[1])  # (J,) slots of joint j: first_slot[j] + run
+    slot = (run + first_slot)[planted]  # (P,) one slot per (joint, run)
     sums = torch.zeros(runs * planted.shape[1], 2, dtype=joints.dtype).index_add_(0, slot, joints[..., [0, 2]][planted])
     counts = torch.zeros(runs * planted.shape[1], dtype=joints.dtype).index_add_(
         0, slot, torch.ones_like(slot, dtype=joints.dtype)
     )
     anchors = sums / counts.clamp_min(1)[:, None]
-    source = run.gather(0, nearest) + runs * torch.arange(planted.shape[1])  # (T, J) slot of the nearest run
+    source = run.gather(0, nearest) + first_slot  # (T, J) slot of the nearest run
     out = joints.clone()
     out[..., [0, 2]] = weight * anchors[source] + (1 - weight) * joints[..., [0, 2]]
     return out

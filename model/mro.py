@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from .features import ROOT, ROT, canonical_offsets, recover_root
-from .foot_contact import keep_floor_contact
+from .foot_contact import keep_floor_contact, pin_feet
 from .kinematics import (
     ANCESTORS,
     bone_vectors,
@@ -187,3 +187,22 @@ def restore(
     for k, f in enumerate(frames):
         positions[k, :f] = keep_floor_contact(positions[k, :f], predicted[k, :f])
     return positions
+
+
+def served_restoration(predicted: torch.Tensor, features: torch.Tensor, lengths: torch.Tensor, frames: list[int],
+                       rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT,
+                       foot_pinning: bool = True) -> list[torch.Tensor]:  # fmt: skip
+    """What the service does after decoding, for the pipeline and Table 1's served row alike: `restore` with the
+    rotation-based directions `rotation_weight` asks for, then (foot_pinning) `foot_contact.pin_feet`.
+
+    predicted (B, T, 22, 3) positions recovered from features (B, T, 22, 21), each clip padded in time with its
+    last frame; lengths (B, 22); frames: each clip's real frame count → one (frames_k, 22, 3) tensor per clip.
+    Pinning runs clip by clip, so its contact runs and smoothing see real frames only."""
+    rotation_bones = (
+        rotation_bone_vectors(features, lengths, rotation_weight) if uses_rotations(rotation_weight) else None
+    )
+    positions = restore(predicted, lengths, frames, rotation_bones, rotation_weight)
+    clips = [positions[k, :f] for k, f in enumerate(frames)]
+    if foot_pinning:
+        clips = [pin_feet(p, features[k, : len(p)], lengths[k]) for k, p in enumerate(clips)]
+    return clips

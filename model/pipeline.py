@@ -32,9 +32,8 @@ import torch
 
 from .bundle import Bundle, load_bundle
 from .features import positions_from_features, skeleton_features
-from .foot_contact import pin_feet
 from .mask_transformer import cosine_schedule
-from .mro import SERVED_ROTATION_WEIGHT, restore, rotation_bone_vectors, uses_rotations
+from .mro import SERVED_ROTATION_WEIGHT, served_restoration
 from .skeleton import NUM_JOINTS, Skeleton
 
 FPS = 20
@@ -445,15 +444,5 @@ class Pipeline:
         padded = torch.zeros((len(batch), longest) + batch.features[0].shape[1:], device=self.device)
         for k, f in enumerate(batch.features):
             padded[k, : f.shape[0]], padded[k, f.shape[0] :] = f, f[-1]
-        rotation_bones = (
-            rotation_bone_vectors(padded, batch.bone_lengths, self.rotation_weight)
-            if uses_rotations(self.rotation_weight)
-            else None
-        )
-        positions = restore(positions_from_features(padded), batch.bone_lengths, batch.frames, rotation_bones,
-                            self.rotation_weight)  # fmt: skip
-        batch.positions = [positions[k, :f] for k, f in enumerate(batch.frames)]
-        if self.foot_pinning:  # per clip: contact runs and smoothing must see real frames only
-            batch.positions = [
-                pin_feet(p, padded[k, : len(p)], batch.bone_lengths[k]) for k, p in enumerate(batch.positions)
-            ]
+        batch.positions = served_restoration(positions_from_features(padded), padded, batch.bone_lengths,
+                                             batch.frames, self.rotation_weight, self.foot_pinning)  # fmt: skip
