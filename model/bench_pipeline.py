@@ -22,7 +22,7 @@ from typing import Any
 import torch
 
 from .bundle import make_random_bundle
-from .pipeline import STAGES, GenerationRequest, GenerationResult, Pipeline, SamplingOptions
+from .pipeline import STAGES, GenerationRequest, GenerationResult, Pipeline
 from .skeleton import presets
 
 TEXTS = (
@@ -70,7 +70,7 @@ def _timed_networks(pipe: Pipeline, clock: list[float]) -> Iterator[None]:
 def _requests(batch: int, duration_s: float) -> list[GenerationRequest]:
     skels = list(presets().values())
     return [
-        GenerationRequest(TEXTS[i % len(TEXTS)], skels[i % len(skels)], duration_s, 1000 + i, SamplingOptions())
+        GenerationRequest(TEXTS[i % len(TEXTS)], skels[i % len(skels)], duration_s, 1000 + i)
         for i in range(batch)
     ]
 

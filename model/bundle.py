@@ -9,8 +9,9 @@
       residual_transformer.safetensors
       length_estimator.safetensors
 
-The CLI and the service load bundles and nothing else. The model id ends in a digest of the weight files, so
-two bundles with the same id hold the same weights.
+The CLI and the service load bundles and nothing else. The model id ends in a digest of the weight files and
+of the default sampling options (bundle.json "sampling", when given), so two bundles with the same id hold the
+same weights and generate the same motion for the same request and seed.
 """
 
 from __future__ import annotations
@@ -133,11 +134,13 @@ class Bundle:
         return count
 
 
-def _digest(directory: Path, files: list[str]) -> str:
+def _digest(directory: Path, files: list[str], sampling: dict[str, Any] | None) -> str:
     h = hashlib.sha256()
     for name in sorted(files):
         h.update(name.encode())
         h.update((directory / name).read_bytes())
+    if sampling:  # a bundle without its own options keeps the id it had before bundles could carry them
+        h.update(json.dumps(sampling, sort_keys=True).encode())
     return h.hexdigest()[:12]
 
 
@@ -156,7 +159,7 @@ def save_bundle(
     extra: dict[str, Any] | None = None,
     weights_dtype: torch.dtype = torch.float32,
 ) -> str:
-    """Write a bundle directory; returns its model id `<name>-<weights digest>`. `weights_dtype` float16
+    """Write a bundle directory; returns its model id `<name>-<digest of weights and sampling>`. `weights_dtype` float16
     stores the networks at half size (the normaliser stays float32); they run in float32 after loading."""
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
@@ -165,7 +168,7 @@ def save_bundle(
         save_file(weights_state(module, weights_dtype), str(path / f"{filename}.safetensors"))
     (path / "t2m.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
     files = [f"{f}.safetensors" for f in WEIGHT_FILES] + ["vae/model.safetensors", "vae/normalizer.safetensors"]
-    model_id = f"{name}-{_digest(path, files)}"
+    model_id = f"{name}-{_digest(path, files, (extra or {}).get('sampling'))}"
     manifest = {
         "format": FORMAT,
         "model_id": model_id,

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -56,13 +57,13 @@ def generate_to_file(
     sampling: SamplingOptions | None = None,
     pipeline: Pipeline | None = None,
 ) -> dict[str, Any]:
-    """Generate and write one motion. Returns {"out", "format", "seed", "frames", "duration_s", "model_id",
+    """Generate and write one motion (sampling None: the bundle's defaults). Returns {"out", "format", "seed", "frames", "duration_s", "model_id",
     "seconds", "timings"}. Raises SkeletonError / RequestError / ValueError with the offending field."""
     start = time.perf_counter()
     fmt = output_format(out)
     skel = load_skeleton_arg(skeleton, preset, scale)
     pipe = pipeline or Pipeline.from_bundle(bundle)
-    result = pipe.generate([GenerationRequest(text, skel, duration_s, seed, sampling or SamplingOptions())])[0]
+    result = pipe.generate([GenerationRequest(text, skel, duration_s, seed, sampling)])[0]
     if not isinstance(result, GenerationResult):
         raise result
     out = Path(out)
@@ -96,20 +97,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, help="seconds, 0.5–9.8 (default: estimated)")
     parser.add_argument("--seed", type=int, default=None, help="random seed (default: drawn and printed)")
     parser.add_argument("--bundle", default=str(DEFAULT_BUNDLE), help="model bundle directory")
-    defaults = SamplingOptions()
-    parser.add_argument("--steps", type=int, default=defaults.steps, help="masked-decoding steps")
-    parser.add_argument("--guidance-mask", type=float, default=defaults.guidance_mask)
-    parser.add_argument("--guidance-res", type=float, default=defaults.guidance_res)
-    parser.add_argument("--temperature", type=float, default=defaults.temperature)
-    parser.add_argument("--top-k", type=float, default=defaults.top_k, help="share of codes filtered out")
+    sampling = parser.add_argument_group("sampling (default: the bundle's, bundle.json \"sampling\")")
+    sampling.add_argument("--steps", type=int, default=None, help="masked-decoding steps")
+    sampling.add_argument("--guidance-mask", type=float, default=None, help="CFG scale, masked transformer")
+    sampling.add_argument("--guidance-res", type=float, default=None, help="CFG scale, residual transformer")
+    sampling.add_argument("--temperature", type=float, default=None)
+    sampling.add_argument("--top-k", type=float, default=None, help="share of codes filtered out")
 
 
 def run(args: argparse.Namespace) -> int:
     """Prints where the file went, the seed and the time taken; bad input → a one-line error, exit 2."""
-    sampling = SamplingOptions(args.steps, args.guidance_mask, args.guidance_res, args.temperature, args.top_k)
+    given = {f.name: getattr(args, f.name) for f in fields(SamplingOptions) if getattr(args, f.name) is not None}
     try:
+        pipe = Pipeline.from_bundle(args.bundle)
         info = generate_to_file(args.text, args.out, skeleton=args.skeleton, preset=args.preset, scale=args.scale,
-                                duration_s=args.duration, seed=args.seed, bundle=args.bundle, sampling=sampling)  # fmt: skip
+                                duration_s=args.duration, seed=args.seed, pipeline=pipe,
+                                sampling=replace(pipe.sampling, **given))  # fmt: skip
     except (ValueError, BundleError, TextEncoderError) as exc:  # SkeletonError and RequestError are ValueErrors
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .token_transformer import TokenTransformer, TokenTransformerConfig
+from .token_transformer import TokenTransformer, TokenTransformerConfig, classifier_free_guidance
 
 RANDOM_TOKEN_PROB = 0.1  # BERT corruption of a masked position: 10 % random code,
 MASK_TOKEN_PROB = 0.88  # of the rest 88 % [MASK] (79.2 % overall), the remaining 10.8 % left unchanged
@@ -44,12 +44,15 @@ class MaskTransformer(nn.Module):
     def guided_logits(
         self, ids: torch.Tensor, text: torch.Tensor, valid: torch.Tensor, scale: torch.Tensor
     ) -> torch.Tensor:
-        """Classifier-free guidance u + s·(c − u) with per-sample scales s (B,), conditional and
-        unconditional rows in one batched forward. Returns (B, N, K)."""
+        """Classifier-free guidance with per-sample scales s (B,), conditional and unconditional rows in one
+        batched forward (`classifier_free_guidance`). Returns (B, N, K)."""
         B = ids.shape[0]
-        logits = self(ids.repeat(2, 1), torch.cat((text, torch.zeros_like(text))), valid.repeat(2, 1))
-        cond, uncond = logits[:B], logits[B:]
-        return uncond + scale.to(logits)[:, None, None] * (cond - uncond)
+
+        def forward(conditions: torch.Tensor) -> torch.Tensor:
+            k = conditions.shape[0] // B
+            return self(ids.repeat(k, 1), conditions, valid.repeat(k, 1))
+
+        return classifier_free_guidance(forward, text, scale)
 
     def corrupt(
         self, ids: torch.Tensor, lengths: torch.Tensor, generator: torch.Generator | None = None

@@ -23,14 +23,15 @@ import os
 import random
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from .bundle import Bundle, load_bundle
+from .bundle import Bundle, BundleError, load_bundle
+from .config import dataclass_from_dict
 from .features import positions_from_features, skeleton_features
 from .mask_transformer import cosine_schedule
 from .mro import SERVED_ROTATION_WEIGHT, served_restoration
@@ -48,7 +49,8 @@ STAGES = ("text", "length", "mask", "residual", "decode", "mro")
 
 @dataclass
 class SamplingOptions:
-    """Decoding knobs (defaults: the paper's / MoMask's evaluation settings).
+    """Decoding knobs (defaults: the paper's / MoMask's evaluation settings). A bundle may name its own
+    (bundle.json "sampling", chosen on its training captions); a request without options gets the bundle's.
 
     steps: iterative masked-decoding steps of the masked transformer.
     guidance_mask / guidance_res: classifier-free guidance scales s in u + s·(c − u) for the masked and the
@@ -75,7 +77,7 @@ class GenerationRequest:
     skeleton: Skeleton
     duration_s: float | None = None
     seed: int | None = None
-    sampling: SamplingOptions = field(default_factory=SamplingOptions)
+    sampling: SamplingOptions | None = None  # None: the bundle's defaults (Pipeline.sampling)
 
 
 @dataclass
@@ -139,10 +141,20 @@ def validate_request(request: Any, max_frames: int) -> list[dict[str, Any]]:
         not isinstance(request.seed, int) or isinstance(request.seed, bool) or not 0 <= request.seed <= MAX_SEED
     ):
         error(["seed"], f"must be an integer in [0, {MAX_SEED}] or null")
-    opts = request.sampling
-    if not isinstance(opts, SamplingOptions):
-        error(["sampling"], "must be SamplingOptions")
-        return errors
+    if request.sampling is not None and not isinstance(request.sampling, SamplingOptions):
+        error(["sampling"], "must be SamplingOptions or None")
+    elif request.sampling is not None:
+        errors += sampling_errors(request.sampling)
+    return errors
+
+
+def sampling_errors(opts: SamplingOptions) -> list[dict[str, Any]]:
+    """Every out-of-range field of `opts` as {"loc", "msg"} (a request's or a bundle's defaults)."""
+    errors: list[dict[str, Any]] = []
+
+    def error(loc: list[str], msg: str) -> None:
+        errors.append({"loc": loc, "msg": msg})
+
     if not isinstance(opts.steps, int) or isinstance(opts.steps, bool) or not 1 <= opts.steps <= MAX_STEPS:
         error(["sampling", "steps"], f"must be an integer in [1, {MAX_STEPS}]")
     for name in ("guidance_mask", "guidance_res"):
@@ -154,6 +166,23 @@ def validate_request(request: Any, max_frames: int) -> list[dict[str, Any]]:
     if not _is_number(opts.top_k) or not 0 <= opts.top_k < 1:
         error(["sampling", "top_k"], "must be a number in [0, 1): the fraction of codes filtered out")
     return errors
+
+
+def sampling_from_dict(given: dict[str, Any]) -> SamplingOptions:
+    """SamplingOptions from any subset of its fields (the rest: the paper's); ValueError naming what is wrong."""
+    opts = dataclass_from_dict(SamplingOptions, given, "sampling")
+    errors = sampling_errors(opts)
+    if errors:
+        raise ValueError("; ".join(f"{'.'.join(e['loc'])} {e['msg']}" for e in errors))
+    return opts
+
+
+def bundle_sampling(bundle: Bundle) -> SamplingOptions:
+    """The bundle's sampling defaults: bundle.json "sampling" (chosen when the bundle was built), else the paper's."""
+    try:
+        return sampling_from_dict(bundle.manifest.get("sampling", {}))
+    except ValueError as exc:
+        raise BundleError(f"bundle {bundle.model_id}: bad sampling defaults: {exc}") from exc
 
 
 def pick_device(device: str | torch.device | None = None) -> torch.device:
@@ -280,6 +309,7 @@ class Pipeline:
         norm = bundle.normalizer
         self.normalizer = type(norm)(norm.mean.to(self.device), norm.std.to(self.device))
         self.model_id = bundle.model_id
+        self.sampling = bundle_sampling(bundle)  # what a request without options gets
         self.max_frames = min(bundle.max_frames, round(MAX_DURATION_S * FPS))
         # bfloat16 for the transformers where the GPU has it; the decoder and MRO stay float32.
         self.autocast = self.device.type == "cuda" and torch.cuda.is_bf16_supported()
@@ -310,7 +340,9 @@ class Pipeline:
                 rows.append(i)
         if rows:
             try:
-                batch = _Batch(rows, [requests[i] for i in rows], self.bundle.mask.num_tokens, self.device)
+                chosen = [requests[i] for i in rows]
+                chosen = [r if r.sampling is not None else replace(r, sampling=self.sampling) for r in chosen]
+                batch = _Batch(rows, chosen, self.bundle.mask.num_tokens, self.device)
                 self._run(batch, results, on_stage, should_cancel, start)
             except Exception as exc:  # a failure of the batch itself (e.g. out of memory) fails its requests only
                 for i in rows:

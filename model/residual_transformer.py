@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .token_transformer import TokenTransformer, TokenTransformerConfig
+from .token_transformer import TokenTransformer, TokenTransformerConfig, classifier_free_guidance
 
 
 class ResidualTransformer(nn.Module):
@@ -56,13 +56,14 @@ class ResidualTransformer(nn.Module):
     def guided_logits(
         self, ids: torch.Tensor, layer: torch.Tensor, text: torch.Tensor, valid: torch.Tensor, scale: torch.Tensor
     ) -> torch.Tensor:
-        """u + s·(c − u) with per-sample scales s (B,), cond and uncond in one batched forward."""
+        """Classifier-free guidance with per-sample scales s (B,), as the masked transformer's."""
         B = ids.shape[0]
-        logits = self(
-            ids.repeat(2, 1, 1), layer.repeat(2), torch.cat((text, torch.zeros_like(text))), valid.repeat(2, 1)
-        )
-        cond, uncond = logits[:B], logits[B:]
-        return uncond + scale.to(logits)[:, None, None] * (cond - uncond)
+
+        def forward(conditions: torch.Tensor) -> torch.Tensor:
+            k = conditions.shape[0] // B
+            return self(ids.repeat(k, 1, 1), layer.repeat(k), conditions, valid.repeat(k, 1))
+
+        return classifier_free_guidance(forward, text, scale)
 
     def sample_layer(self, batch: int, device: torch.device, generator: torch.Generator | None = None) -> torch.Tensor:
         """Training layer per sample: round((1 − cos(πu/2))·(Q − 2)) + 1, u ~ U(0, 1), biased to low layers."""

@@ -82,6 +82,11 @@ class SRVAEConfig:
     # own skeleton features are zeros, and with 2 K-GCA stages it sees 2 hops (hips, thighs), not the shins, so
     # the small decoder's root height followed the target's at slope 0.33 (runs of 2026-12-16).
     whole_skeleton: bool = False
+    # Not in the paper either: every target joint also reads a linear map of the frame's latent of its own, added
+    # to the map all joints share. Why: the small decoder broadcast one 32-d vector to all 22 joints, and dropped
+    # what that vector could not hold. On `train` windows a linear probe on the codes recovers the wrist's and
+    # the ankle's sideways position with R² 0.45 and 0.66; the decoder's R² was 0.01 (runs of 2026-12-16).
+    per_joint_latent: bool = False
     symmetric: bool = False
     motion_dim: int = MOTION_DIM
     skeleton_dim: int = SKELETON_DIM
@@ -106,7 +111,7 @@ class SRVAEConfig:
     def tokenizer_fields(self) -> dict:
         """The fields that shape the encoder and the codebooks, hence the tokens. Loss weights and decoder-only
         options are left out: a decoder retrained with `train.frozen` keeps the tokens of the original."""
-        decoder_only = {"decoder_stages", "whole_skeleton"}
+        decoder_only = {"decoder_stages", "whole_skeleton", "per_joint_latent"}
         return {
             k: v for k, v in self.to_dict().items() if not k.endswith(("_lambda", "_beta")) and k not in decoder_only
         }
@@ -191,9 +196,11 @@ class Decoder(nn.Module):
         self.expand_latent = nn.Linear(C, d)  # W_h
         self.expand_skel = nn.Linear(cfg.skeleton_dim, d)  # W_s: the target joint's identity and bones
         self.expand_body = nn.Linear(NUM_JOINTS, d) if cfg.whole_skeleton else None  # all bone lengths
-        if self.expand_body is not None:  # zero: a decoder trained without it starts unchanged (--init-from)
-            nn.init.zeros_(self.expand_body.weight)
-            nn.init.zeros_(self.expand_body.bias)
+        self.expand_joint = nn.Linear(C, NUM_JOINTS * d) if cfg.per_joint_latent else None  # W_h per joint
+        for added in (self.expand_body, self.expand_joint):  # zero: a decoder trained without them starts unchanged
+            if added is not None:  # (--init-from)
+                nn.init.zeros_(added.weight)
+                nn.init.zeros_(added.bias)
         self.fusion = nn.ModuleList(
             fusion_layer(d, cfg.skeleton_dim, cfg.use_kgca, cfg.kgca_heads, cfg.kgca_head_dim)
             for _ in range(cfg.decoder_stages)
@@ -207,6 +214,8 @@ class Decoder(nn.Module):
         x = self.expand_latent(h)[:, :, None, :] + self.expand_skel(skel)[:, None, :, :]  # (B, 4N, J, d)
         if self.expand_body is not None:
             x = x + self.expand_body(skel[..., SKELETON_LENGTH])[:, None, None, :]  # (B, 1, 1, d) to every joint
+        if self.expand_joint is not None:
+            x = x + self.expand_joint(h).unflatten(-1, (NUM_JOINTS, -1))  # (B, 4N, J, d), one map per joint
         for fusion, stage in zip(self.fusion, self.stages):
             x = stage(fusion(x, skel, joint_mask))
         return self.out(x)

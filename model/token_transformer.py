@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Callable
 
 import torch
 from torch import nn
@@ -36,6 +36,22 @@ class TokenTransformerConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def classifier_free_guidance(
+    forward: Callable[[torch.Tensor], torch.Tensor], text: torch.Tensor, scale: torch.Tensor
+) -> torch.Tensor:
+    """u + s·(c − u) with per-sample scales s (B,). forward(conditions) runs the network on its inputs
+    stacked as many times as `conditions` (k·B, text_dim) asks and returns (k·B, N, K) logits. Rows with
+    s = 1 get c itself, and a batch where every s is 1 skips the unconditional pass (half the work)."""
+    B = text.shape[0]
+    scale = scale.to(text)
+    if bool((scale == 1).all()):
+        return forward(text)
+    logits = forward(torch.cat((text, torch.zeros_like(text))))  # conditional rows, then unconditional
+    cond, uncond = logits[:B], logits[B:]
+    guided = uncond + scale[:, None, None] * (cond - uncond)
+    return torch.where((scale == 1)[:, None, None], cond, guided)
 
 
 def sinusoidal_positions(length: int, dim: int) -> torch.Tensor:

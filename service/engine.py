@@ -31,6 +31,7 @@ from omniskel.model.pipeline import (
     Pipeline,
     RequestCancelledError,
     RequestError,
+    SamplingOptions,
 )
 from omniskel.model.skeleton import presets
 
@@ -49,6 +50,7 @@ class PipelineLike(Protocol):
 
     model_id: str
     max_frames: int
+    sampling: SamplingOptions  # what every request gets (the bundle's defaults)
 
     def generate(
         self,

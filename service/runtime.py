@@ -5,7 +5,7 @@ from __future__ import annotations
 import hmac
 import re
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from omniskel import __version__
@@ -61,6 +61,8 @@ class Runtime:
             "ready": self.engine.ready,
             "summary": paragraphs[0] if paragraphs else None,
             "license": licence,
+            # what a request gets (the service takes no sampling options): the bundle's defaults
+            "sampling": asdict(self.engine.pipeline.sampling) if self.engine.pipeline is not None else None,
             "card": card or None,
         }
 

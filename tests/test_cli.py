@@ -37,6 +37,13 @@ def test_generate_writes_the_file_and_reports_errors(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "seed 7" in out.stdout and target.read_text().startswith("HIERARCHY")
     assert "Frames: 40" in target.read_text()
+    same = tmp_path / "same.bvh"  # the flags given as the bundle's own defaults (the paper's): the same motion
+    out = run("generate", "--text", "a person waves the right hand", "--preset", "child", "--duration", "2",
+              "--seed", "7", "--bundle", str(bundle), "--out", str(same), "--guidance-mask", "4", "--steps", "10")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert same.read_text() == target.read_text()
+    bad = run("generate", "--text", "x", "--steps", "0", "--bundle", str(bundle), "--out", str(tmp_path / "x.bvh"))
+    assert bad.returncode == 2 and "steps" in bad.stderr and "Traceback" not in bad.stderr
     bad = run(
         "generate", "--text", "x", "--preset", "nobody", "--bundle", str(bundle), "--out", str(tmp_path / "x.bvh")
     )

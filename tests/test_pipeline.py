@@ -1,14 +1,16 @@
 """The batched generation pipeline on an untrained tiny bundle: shapes, exact durations and bone lengths,
 seeds that survive batching, per-request errors and cancellation, the decoding schedule."""
 
+import dataclasses
 import itertools
+import json
 import math
 
 import numpy as np
 import pytest
 import torch
 
-from omniskel.model.bundle import make_random_bundle
+from omniskel.model.bundle import BundleError, make_random_bundle
 from omniskel.model.features import positions_from_features
 from omniskel.model.mask_transformer import cosine_schedule
 from omniskel.model.pipeline import (
@@ -22,6 +24,7 @@ from omniskel.model.pipeline import (
     sample_tokens,
 )
 from omniskel.model.skeleton import FOOT_JOINTS, PARENTS, Skeleton, presets, resolve_skeleton
+from omniskel.model.token_transformer import classifier_free_guidance
 
 TEXTS = ["a person waves the right hand", "walk forward", "jump", "a man runs in a circle", "dance"]
 
@@ -306,3 +309,47 @@ def test_generate_command_prints_file_seed_and_time(tmp_path, capsys):
     assert "skeleton.preset" in capsys.readouterr().err
     missing = parser.parse_args(["--text", "wave", "--out", str(out), "--bundle", str(tmp_path / "nope")])
     assert generate.run(missing) == 2
+
+
+def test_classifier_free_guidance_skips_the_unconditional_pass_only_when_every_scale_is_one():
+    """u + s·(c − u) per row; a row at s = 1 gets c itself; one forward of B rows when every s is 1, else one of
+    2B rows (conditional, then unconditional)."""
+    rows_seen: list[int] = []
+
+    def forward(conditions: torch.Tensor) -> torch.Tensor:  # c = 1 + Σ text, u = 1 (the text is zeroed)
+        rows_seen.append(conditions.shape[0])
+        return (1.0 + conditions.sum(-1))[:, None, None].expand(-1, 2, 3)
+
+    text = torch.tensor([[0.5, 0.5], [1.0, 2.0], [0.25, 0.0]])
+    guided = classifier_free_guidance(forward, text, torch.tensor([1.0, 4.0, 0.0]))
+    assert rows_seen == [6]
+    np.testing.assert_allclose(guided[:, 0, 0], [2.0, 1.0 + 4.0 * 3.0, 1.0])
+    plain = classifier_free_guidance(forward, text, torch.ones(3))
+    assert rows_seen == [6, 3]
+    np.testing.assert_array_equal(plain[:, 0, 0], [2.0, 4.0, 1.25])
+
+
+def _bundle_with_sampling(path, sampling) -> Pipeline:
+    make_random_bundle(path, "tiny")
+    manifest = json.loads((path / "bundle.json").read_text())
+    (path / "bundle.json").write_text(json.dumps({**manifest, "sampling": sampling}))
+    return Pipeline.from_bundle(path, device="cpu")
+
+
+def test_a_request_without_options_gets_the_bundles_sampling_defaults(tmp_path):
+    pipe = _bundle_with_sampling(tmp_path, {"guidance_mask": 1.0, "steps": 4})
+    assert pipe.sampling == SamplingOptions(guidance_mask=1.0, steps=4)
+    request = GenerationRequest("walk forward", presets()["default"], 3.0, 11)
+    implicit, explicit, paper = pipe.generate([
+        request,
+        dataclasses.replace(request, sampling=SamplingOptions(guidance_mask=1.0, steps=4)),
+        dataclasses.replace(request, sampling=SamplingOptions()),
+    ])  # fmt: skip
+    np.testing.assert_array_equal(implicit.tokens, explicit.tokens)
+    assert not np.array_equal(implicit.tokens, paper.tokens)
+
+
+@pytest.mark.parametrize(("sampling", "match"), [({"guidanc_mask": 1.0}, "guidanc_mask"), ({"steps": 0}, "steps")])
+def test_a_bundle_with_bad_sampling_defaults_is_refused_at_load(tmp_path, sampling, match):
+    with pytest.raises(BundleError, match=match):
+        _bundle_with_sampling(tmp_path, sampling)

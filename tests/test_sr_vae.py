@@ -418,12 +418,37 @@ def test_whole_skeleton_lets_the_root_see_the_shins():
     assert root_change(whole) > 1e-3
 
 
+def test_per_joint_latent_starts_as_the_old_decoder_and_moves_joints_one_by_one():
+    """`per_joint_latent` adds a map of the latent of each joint's own (zero-initialised, so a decoder warm-started
+    from one without it decodes the same); its rows for one joint change that joint's features and no other's."""
+    from omniskel.model.features import skeleton_features
+    from omniskel.model.skeleton import JOINT_NAMES, presets
+
+    torch.manual_seed(0)
+    skeleton = skeleton_features(torch.as_tensor(presets()["default"].bone_lengths, dtype=torch.float32))[None]
+    codes = torch.randint(0, 8, (1, 4, 2))
+    plain = SRVAE(tiny_config(num_codes=8, num_quantizers=2)).eval()
+    joint = SRVAE(tiny_config(num_codes=8, num_quantizers=2, per_joint_latent=True)).eval()
+    missing, _ = joint.load_state_dict(plain.state_dict(), strict=False)
+    assert sorted(missing) == ["decoder.expand_joint.bias", "decoder.expand_joint.weight"]
+    before = joint.decode(codes, skeleton)
+    assert torch.equal(before, plain.decode(codes, skeleton))
+    wrist, d = JOINT_NAMES.index("left_wrist"), joint.config.joint_dim
+    with torch.no_grad():
+        torch.nn.init.normal_(joint.decoder.expand_joint.weight[wrist * d : (wrist + 1) * d])
+    change = (joint.decode(codes, skeleton) - before).abs().amax(dim=(0, 1, 3))  # (J,)
+    assert change[wrist] > 1e-3
+    assert float(change[torch.arange(NUM_JOINTS) != wrist].max()) == 0.0
+
+
 def test_tokenizer_fields_ignore_loss_weights_and_decoder_options_only():
     """Bundling checks the transformers' SR-VAE by these fields: a decoder retrained with other loss weights or
     `whole_skeleton` keeps the tokens, another codebook size or encoder width does not."""
     base = tiny_config()
     assert (
-        tiny_config(direction_lambda=1.0, velocity_lambda=5.0, whole_skeleton=True, decoder_stages=3).tokenizer_fields()
+        tiny_config(
+            direction_lambda=1.0, velocity_lambda=5.0, whole_skeleton=True, per_joint_latent=True, decoder_stages=3
+        ).tokenizer_fields()
         == base.tokenizer_fields()
     )
     assert tiny_config(num_codes=base.num_codes * 2).tokenizer_fields() != base.tokenizer_fields()

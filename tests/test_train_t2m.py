@@ -11,7 +11,7 @@ from safetensors.torch import load_file
 from omniskel.model.bundle import CONFIG_DIR, load_bundle
 from omniskel.model.dataset.captions import vocabulary
 from omniskel.model.features import Normalizer, skeleton_features
-from omniskel.model.pipeline import GenerationRequest, GenerationResult, Pipeline
+from omniskel.model.pipeline import GenerationRequest, GenerationResult, Pipeline, SamplingOptions
 from omniskel.model.skeleton import presets
 from omniskel.model.sr_vae import SRVAE, SRVAEConfig
 from omniskel.model.train.t2m import TextAugmentation, TokenData, build_bundle, train_t2m
@@ -101,16 +101,22 @@ def test_init_from_warm_starts_a_new_run(tokens, tmp_path):
 def test_bundle_from_trained_parts_generates(tokens, tmp_path):
     root, tok = tokens
     runs = {k: train_t2m(k, TINY, tok, tmp_path / k, HASH, max_steps=2) for k in ("mask", "res", "length")}
-    model_id = build_bundle(
-        root / "vae", runs["mask"], runs["res"], runs["length"], tmp_path / "bundle", name="omniskel-test"
-    )
+    parts = (root / "vae", runs["mask"], runs["res"], runs["length"])
+    model_id = build_bundle(*parts, tmp_path / "bundle", name="omniskel-test", sampling={"guidance_mask": 1.0})
     bundle = load_bundle(tmp_path / "bundle")
     assert bundle.model_id == model_id and bundle.manifest["trained"] is True
     assert model_id in bundle.card and '"steps": 2' in bundle.card
-    out = Pipeline(bundle).generate([GenerationRequest("a person walks", presets()["default"], None, 1)])
+    pipe = Pipeline(bundle)
+    assert pipe.sampling == SamplingOptions(guidance_mask=1.0)  # the rest stays at the paper's settings
+    out = pipe.generate([GenerationRequest("a person walks", presets()["default"], None, 1)])
     assert isinstance(out[0], GenerationResult) and out[0].positions.shape[1:] == (22, 3)
     with pytest.raises(ValueError, match="holds a 'res' checkpoint"):
         build_bundle(root / "vae", runs["res"], runs["res"], runs["length"], tmp_path / "bad")
+    plain = build_bundle(*parts, tmp_path / "plain", name="omniskel-test")
+    assert plain != model_id  # same weights, other default sampling: another id
+    with pytest.raises(ValueError, match="guidance_mask"):  # refused before anything is written
+        build_bundle(*parts, tmp_path / "bad_sampling", sampling={"guidance_mask": -1.0})
+    assert not (tmp_path / "bad_sampling").exists()
 
 
 def test_float16_bundle_is_half_the_size_and_generates_nearly_the_same_motion(tokens, tmp_path):

@@ -26,8 +26,9 @@ from safetensors.torch import load_file
 from torch import nn
 
 from ..bundle import T2MConfig, build_token_models, save_bundle
-from ..config import dataclass_from_dict
+from ..config import dataclass_from_dict, read_config
 from ..dataset.captions import make_captions
+from ..pipeline import sampling_from_dict
 from ..sr_vae import SRVAE, SRVAEConfig
 from ..text_encoder import CachedTextEncoder, build_text_encoder
 from .common import (
@@ -259,8 +260,11 @@ def _last_val(run_dir: Path) -> dict[str, Any]:
 
 def build_bundle(vae_dir: str | Path, mask_dir: str | Path, res_dir: str | Path, length_dir: str | Path,
                  out: str | Path, name: str = "omniskel", notes: str = "",
-                 weights_dtype: torch.dtype = torch.float32) -> str:  # fmt: skip
-    """One bundle from a trained SR-VAE and the three token-model checkpoints; returns the model id."""
+                 weights_dtype: torch.dtype = torch.float32, sampling: dict[str, Any] | None = None) -> str:  # fmt: skip
+    """One bundle from a trained SR-VAE and the three token-model checkpoints; returns the model id.
+    sampling: the bundle's default SamplingOptions fields (validated here; the paper's settings when None)."""
+    if sampling:
+        sampling_from_dict(sampling)
     vae, normalizer = SRVAE.from_pretrained(vae_dir)
     dirs = {"mask": Path(mask_dir), "res": Path(res_dir), "length": Path(length_dir)}
     configs = {k: json.loads((d / "config.json").read_text()) for k, d in dirs.items()}
@@ -296,7 +300,8 @@ def build_bundle(vae_dir: str | Path, mask_dir: str | Path, res_dir: str | Path,
     )
     model_id = save_bundle(out, name=name, vae=vae, normalizer=normalizer, mask=mask, residual=residual,
                            length=length, text_encoder_reference=reference, config=config, card=card,
-                           extra={"trained": True, "training": runs}, weights_dtype=weights_dtype)  # fmt: skip
+                           extra={"trained": True, "training": runs, **({"sampling": sampling} if sampling else {})},
+                           weights_dtype=weights_dtype)  # fmt: skip
     card_path = Path(out) / "MODEL_CARD.md"
     card_path.write_text(card_path.read_text().replace("{model_id}", model_id))
     return model_id
@@ -369,9 +374,12 @@ def add_bundle_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--notes", default="", help="free text for the model card")
     parser.add_argument("--dtype", default="float32", choices=["float32", "float16"],
                         help="storage type of the weights (float16: half the size; they run in float32)")  # fmt: skip
+    parser.add_argument("--sampling", default=None,
+                        help="YAML file with a `sampling:` section: the bundle's default sampling options")  # fmt: skip
 
 
 def run_bundle(args: argparse.Namespace) -> int:
     dtype = getattr(torch, args.dtype)
-    print(build_bundle(args.vae, args.mask, args.res, args.length, args.out, args.name, args.notes, dtype))
+    sampling = read_config(args.sampling).get("sampling", {}) if args.sampling else None
+    print(build_bundle(args.vae, args.mask, args.res, args.length, args.out, args.name, args.notes, dtype, sampling))
     return 0

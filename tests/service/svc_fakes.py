@@ -15,6 +15,7 @@ from omniskel.model.pipeline import (
     GenerationResult,
     RequestCancelledError,
     RequestError,
+    SamplingOptions,
 )
 
 
@@ -25,6 +26,7 @@ class FakePipeline:
 
     model_id = "fake-model"
     max_frames = 196
+    sampling = SamplingOptions()
 
     def __init__(self, stage_s: float = 0.0, gate: threading.Event | None = None):
         self.stage_s = stage_s
@@ -80,6 +82,7 @@ class SlowPipeline:
         self.stage_s = stage_s
         self.model_id = inner.model_id
         self.max_frames = inner.max_frames
+        self.sampling = inner.sampling
         self.batches: list[list[str]] = []
         self.cancelled: list[str] = []
 

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 
 import pytest
 from prometheus_client.parser import text_string_to_metric_families
+
+from omniskel.model.pipeline import SamplingOptions
 
 BODY = {"text": "a person walks forward", "duration_s": 2.0, "seed": 3}
 
@@ -137,6 +140,7 @@ def test_catalogue_endpoints(tiny_server):
         models = c.get("/v1/models").json()["models"]
         r = c.post("/v1/generate", json=BODY)
         assert models[0]["id"] == r.headers["x-omniskel-model"] and "random" in models[0]["summary"]
+        assert models[0]["sampling"] == dataclasses.asdict(SamplingOptions())  # no bundle defaults: the paper's
         info = c.get("/v1/info").json()
         assert info["batching"]["max_batch_size"] == 8 and info["state"] == "ready"
         assert c.get("/docs").status_code == 200
