@@ -58,10 +58,13 @@ class T2MConfig:
     length_train: dict[str, Any] = field(default_factory=dict)  # overrides of `train` for the length estimator
     # training-time caption paraphrases (train/t2m.py TextAugmentation): share, per_label, seed
     text_augmentation: dict[str, Any] = field(default_factory=dict)
+    # training-time crops of the token sequences (train/t2m.py TokenCrop): share, min_share
+    token_crop: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> T2MConfig:
-        unknown = set(data) - {"mask", "residual", "length", "train", "length_train", "text_augmentation"}
+        sections = {"mask", "residual", "length", "train", "length_train", "text_augmentation", "token_crop"}
+        unknown = set(data) - sections
         if unknown:
             raise ValueError(f"unknown t2m config sections: {', '.join(sorted(unknown))}")
         return cls(
@@ -71,6 +74,7 @@ class T2MConfig:
             train=dict(data.get("train", {})),
             length_train=dict(data.get("length_train", {})),
             text_augmentation=dict(data.get("text_augmentation", {})),
+            token_crop=dict(data.get("token_crop", {})),
         )
 
     @classmethod
@@ -88,6 +92,7 @@ class T2MConfig:
             "train": self.train,
             "length_train": self.length_train,
             "text_augmentation": self.text_augmentation,
+            "token_crop": self.token_crop,
         }
 
 

@@ -14,7 +14,7 @@ from omniskel.model.features import Normalizer, skeleton_features
 from omniskel.model.pipeline import GenerationRequest, GenerationResult, Pipeline, SamplingOptions
 from omniskel.model.skeleton import presets
 from omniskel.model.sr_vae import SRVAE, SRVAEConfig
-from omniskel.model.train.t2m import TextAugmentation, TokenData, build_bundle, train_t2m
+from omniskel.model.train.t2m import TextAugmentation, TokenCrop, TokenData, build_bundle, train_t2m
 from omniskel.model.train.tokens import tokenize_dataset
 
 HASH = {"kind": "hash", "dim": 32}
@@ -62,6 +62,29 @@ def test_paraphrased_captions_name_the_motions_own_action(tokens):
     texts = [t for _ in range(40) for t in data.sample(16, rng)[2]]
     paraphrased = np.mean([t in set(c for pool in data.paraphrases for c in pool) for t in texts])
     assert 0.4 < paraphrased < 0.6
+
+
+def test_token_crops_are_windows_of_the_sequence_and_off_by_default(tokens):
+    """token_crop: about `share` of the sampled sequences become a contiguous window of ≥ min_share of their
+    tokens, padded with −1 after it; without it, sampling is what it was (the same draws, whole sequences)."""
+    _, tok = tokens
+    plain, cropped = TokenData(tok, "train"), TokenData(tok, "train")
+    cropped.crop = TokenCrop(share=0.5, min_share=0.5)
+    ids, n, _ = plain.sample(200, np.random.default_rng(0))
+    again, n_again, _ = TokenData(tok, "train").sample(200, np.random.default_rng(0))
+    assert torch.equal(ids, again) and torch.equal(n, n_again)
+    rng = np.random.default_rng(0)
+    seq = rng.integers(0, len(plain.n_tokens), size=200)  # the rows `sample` draws first with this seed
+    ids, n, _ = cropped.sample(200, np.random.default_rng(0))
+    whole = plain.n_tokens[seq]
+    shorter = 0
+    for row, s in enumerate(seq):
+        k = int(n[row])
+        assert np.ceil(0.5 * whole[row]) <= k <= whole[row] and (ids[row, k:] == -1).all()
+        windows = [plain.tokens[s, start : start + k] for start in range(whole[row] - k + 1)]
+        assert any(np.array_equal(ids[row, :k].numpy(), w) for w in windows)
+        shorter += k < whole[row]
+    assert 0.25 < shorter / 200 < 0.55  # half are cropped; a crop may keep every token
 
 
 def test_paraphrase_config_trains(tokens, tmp_path):

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import time
 import zlib
 from dataclasses import dataclass
@@ -70,6 +71,21 @@ class TextAugmentation:
         return dataclass_from_dict(cls, data, "text_augmentation")
 
 
+@dataclass
+class TokenCrop:
+    """configs/t2m `token_crop`: a `share` of the training sequences is cut to a random window of at least
+    `min_share` of its tokens (masked and residual transformer; the length estimator learns whole lengths).
+    Why: the corpus' runs are short and its walks long, and the masked transformer took the length for the
+    action. For "A person walks forward." it sampled walk codes at 6 s and run codes at 3 s."""
+
+    share: float = 0.0
+    min_share: float = 0.5
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TokenCrop:
+        return dataclass_from_dict(cls, data, "token_crop")
+
+
 class TokenData:
     """One tokenised split: codes (S, N, Q) with −1 padding, token counts, and captions per motion."""
 
@@ -83,6 +99,7 @@ class TokenData:
         self.captions: list[list[str]] = json.loads((folder / f"{split}_captions.json").read_text())
         self.paraphrases: list[list[str]] = []
         self.paraphrase_share = 0.0
+        self.crop = TokenCrop()
 
     def add_paraphrases(self, augmentation: TextAugmentation) -> None:
         """Give every motion the paraphrase pool of its label (one pool per label, seeded by the label)."""
@@ -103,7 +120,7 @@ class TokenData:
 
     def sample(self, batch: int, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
         """(ids (B, N, Q) long, −1 at padding; n_tokens (B,); one random caption of each sequence's motion,
-        a paraphrase with probability `paraphrase_share`)."""
+        a paraphrase with probability `paraphrase_share`); with `crop`, some sequences cut to a window."""
         seq = rng.integers(0, len(self.n_tokens), size=batch)
         texts = []
         for m in self.motion[seq]:
@@ -111,7 +128,20 @@ class TokenData:
             if self.paraphrase_share and rng.random() < self.paraphrase_share:
                 pool = self.paraphrases[m]
             texts.append(pool[rng.integers(len(pool))])
-        return torch.from_numpy(self.tokens[seq].astype(np.int64)), torch.from_numpy(self.n_tokens[seq]), texts
+        ids, n = self.tokens[seq].astype(np.int64), self.n_tokens[seq].copy()
+        if self.crop.share:
+            self._crop(ids, n, rng)
+        return torch.from_numpy(ids), torch.from_numpy(n), texts
+
+    def _crop(self, ids: np.ndarray, n: np.ndarray, rng: np.random.Generator) -> None:
+        """In place: each row, with probability crop.share, keeps a random window of ≥ min_share of its tokens."""
+        for row in range(len(n)):
+            if rng.random() < self.crop.share:
+                keep = int(rng.integers(math.ceil(self.crop.min_share * n[row]), n[row] + 1))
+                start = int(rng.integers(0, n[row] - keep + 1))
+                ids[row, :keep] = ids[row, start : start + keep].copy()
+                ids[row, keep:] = -1
+                n[row] = keep
 
 
 class _Loss(nn.Module):
@@ -190,6 +220,8 @@ def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_di
         augmentation = TextAugmentation.from_dict(config.text_augmentation)
         if augmentation.share > 0:
             train_data.add_paraphrases(augmentation)
+        if kind != "length":
+            train_data.crop = TokenCrop.from_dict(config.token_crop)
         encoder = _text_encoder(text_encoder, tokens_dir, train_data.all_captions() + test_data.all_captions())
         nets = dict(zip(KINDS, build_token_models(config, vae_config, encoder.dim)))
         model = nets[kind].to(rt.device)
