@@ -69,10 +69,7 @@ def _timed_networks(pipe: Pipeline, clock: list[float]) -> Iterator[None]:
 
 def _requests(batch: int, duration_s: float) -> list[GenerationRequest]:
     skels = list(presets().values())
-    return [
-        GenerationRequest(TEXTS[i % len(TEXTS)], skels[i % len(skels)], duration_s, 1000 + i)
-        for i in range(batch)
-    ]
+    return [GenerationRequest(TEXTS[i % len(TEXTS)], skels[i % len(skels)], duration_s, 1000 + i) for i in range(batch)]
 
 
 def _peak_memory_mb(device: torch.device) -> float:

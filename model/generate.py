@@ -97,7 +97,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, help="seconds, 0.5–9.8 (default: estimated)")
     parser.add_argument("--seed", type=int, default=None, help="random seed (default: drawn and printed)")
     parser.add_argument("--bundle", default=str(DEFAULT_BUNDLE), help="model bundle directory")
-    sampling = parser.add_argument_group("sampling (default: the bundle's, bundle.json \"sampling\")")
+    sampling = parser.add_argument_group("sampling (default: the bundle's own, from its bundle.json)")
     sampling.add_argument("--steps", type=int, default=None, help="masked-decoding steps")
     sampling.add_argument("--guidance-mask", type=float, default=None, help="CFG scale, masked transformer")
     sampling.add_argument("--guidance-res", type=float, default=None, help="CFG scale, residual transformer")
