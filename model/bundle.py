@@ -164,8 +164,8 @@ def save_bundle(
     extra: dict[str, Any] | None = None,
     weights_dtype: torch.dtype = torch.float32,
 ) -> str:
-    """Write a bundle directory; returns its model id `<name>-<digest of weights and sampling>`. `weights_dtype` float16
-    stores the networks at half size (the normaliser stays float32); they run in float32 after loading."""
+    """Write a bundle directory; returns its model id `<name>-<digest of weights and sampling>`. `weights_dtype`
+    float16 stores the networks at half size (the normaliser stays float32); they run in float32 after loading."""
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
     vae.save_pretrained(path / "vae", normalizer, dtype=weights_dtype)

@@ -437,7 +437,7 @@ Generator = Callable[[list[Job]], list[np.ndarray]]  # jobs → positions (frame
 
 
 def pipeline_generator(pipeline: Any, batch_size: int = 32) -> Generator:
-    """Jobs through `Pipeline.generate` in batches, at the paper's sampling settings (the defaults)."""
+    """Jobs through `Pipeline.generate` in batches, at the bundle's sampling defaults (as the service serves)."""
     from .pipeline import GenerationRequest
 
     def generate(jobs: list[Job]) -> list[np.ndarray]:

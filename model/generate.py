@@ -57,8 +57,9 @@ def generate_to_file(
     sampling: SamplingOptions | None = None,
     pipeline: Pipeline | None = None,
 ) -> dict[str, Any]:
-    """Generate and write one motion (sampling None: the bundle's defaults). Returns {"out", "format", "seed", "frames", "duration_s", "model_id",
-    "seconds", "timings"}. Raises SkeletonError / RequestError / ValueError with the offending field."""
+    """Generate and write one motion (sampling None: the bundle's defaults). Returns {"out", "format", "seed",
+    "frames", "duration_s", "model_id", "seconds", "timings"}. Raises SkeletonError / RequestError / ValueError
+    with the offending field."""
     start = time.perf_counter()
     fmt = output_format(out)
     skel = load_skeleton_arg(skeleton, preset, scale)

@@ -8,9 +8,9 @@ Paper §3.4, one batched function for the CLI and the service:
     SR-VAE decoder with each request's own skeleton features → (B, 4N, 22, 21) normalised features
     denormalise → joint positions (RIC) → MRO with the skeleton's bone lengths → crop → foot pinning (leg IK)
 
-CFG is one forward over [conditional; unconditional] rows. Every random draw of request i comes from its
-own `torch.Generator` (seeded by the request), with shapes that depend on that request only, so a request
-gives the same tokens alone or in any batch. The decoder is convolutional in time, so padding to a common
+CFG is one forward over [conditional; unconditional] rows (conditional only when every scale in the batch is
+1). Every random draw of request i comes from its own `torch.Generator` (seeded by the request), with shapes
+that depend on that request only, so a request gives the same tokens alone or in any batch. The decoder is convolutional in time, so padding to a common
 length would change a clip's last frames; it runs once per group of equal token counts instead.
 
 This module's request/result types are the contract the CLI and the service build on.

@@ -1,6 +1,7 @@
 """Token jobs end to end on the tiny dataset: tokenise with a (random) tiny SR-VAE, train the three token
 models a few steps, resume exactly, assemble a bundle and generate from it."""
 
+import argparse
 import json
 
 import numpy as np
@@ -14,7 +15,7 @@ from omniskel.model.features import Normalizer, skeleton_features
 from omniskel.model.pipeline import GenerationRequest, GenerationResult, Pipeline, SamplingOptions
 from omniskel.model.skeleton import presets
 from omniskel.model.sr_vae import SRVAE, SRVAEConfig
-from omniskel.model.train.t2m import TextAugmentation, TokenCrop, TokenData, build_bundle, train_t2m
+from omniskel.model.train.t2m import TextAugmentation, TokenCrop, TokenData, build_bundle, run_bundle, train_t2m
 from omniskel.model.train.tokens import tokenize_dataset
 
 HASH = {"kind": "hash", "dim": 32}
@@ -140,6 +141,13 @@ def test_bundle_from_trained_parts_generates(tokens, tmp_path):
     with pytest.raises(ValueError, match="guidance_mask"):  # refused before anything is written
         build_bundle(*parts, tmp_path / "bad_sampling", sampling={"guidance_mask": -1.0})
     assert not (tmp_path / "bad_sampling").exists()
+    no_section = tmp_path / "no_section.yaml"
+    no_section.write_text("guidance_mask: 1.0\n")  # the fields without their `sampling:` section
+    args = argparse.Namespace(vae=parts[0], mask=parts[1], res=parts[2], length=parts[3], out=tmp_path / "nosec",
+                              name="x", notes="", dtype="float32", sampling=str(no_section))  # fmt: skip
+    with pytest.raises(ValueError, match="no `sampling:` section"):
+        run_bundle(args)
+    assert not (tmp_path / "nosec").exists()
 
 
 def test_float16_bundle_is_half_the_size_and_generates_nearly_the_same_motion(tokens, tmp_path):

@@ -412,6 +412,11 @@ def add_bundle_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_bundle(args: argparse.Namespace) -> int:
     dtype = getattr(torch, args.dtype)
-    sampling = read_config(args.sampling).get("sampling", {}) if args.sampling else None
+    sampling = None
+    if args.sampling:
+        config = read_config(args.sampling)
+        if "sampling" not in config:
+            raise ValueError(f"--sampling {args.sampling}: no `sampling:` section")
+        sampling = config["sampling"]
     print(build_bundle(args.vae, args.mask, args.res, args.length, args.out, args.name, args.notes, dtype, sampling))
     return 0
