@@ -5,6 +5,8 @@
                restoration and MRO rows for the SR-VAE and every ablation checkpoint; token invariance.
     eval_t2m   Table 2 analogue: generation from the split's captions on the canonical skeleton and on the
                split's own skeletons; real-motion reference rows (split vs train) give every number a scale.
+    style      style accuracy of every row: R-precision barely sees style (a batch of 32 seldom holds two captions of
+               one action in different styles), so each motion's style is read off the nearest label (below).
     text_control  paraphrased prompts of our own (configs/eval/paraphrases.yaml) on several skeletons; the
                evaluator's content head must recognise the asked action. Durations come from the bundle's
                length estimator, as the service picks them when a request gives none; a second run at a
@@ -36,6 +38,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 import yaml
 
 from .bundle import CONFIG_DIR
@@ -164,6 +167,35 @@ class Judge:
 # ---- sampling the evaluation clips (shared by every row of one repeat, so rows are comparable) ----
 
 
+class StyleReader:
+    """Style accuracy. The evaluator has no style head, so a motion's style is that of the nearest (content, style)
+    label by cosine similarity to the label's prototype: the mean unit text embedding of up to `per_label` of its
+    captions in the split. Real clips score 1.0 on the Bandai `train` split. A split with fewer than two styles
+    (a HumanML3D-derived set) has no style to read: `score` then returns nothing."""
+
+    def __init__(self, judge: Judge, ds: SkeleMotion, per_label: int = 40):
+        captions: dict[tuple[str, str], list[str]] = {}
+        for motion in ds.motions:
+            if motion.get("style") is not None:
+                captions.setdefault((motion["content"], motion["style"]), []).extend(motion["captions"])
+        self.labels = sorted(captions)
+        self.styles = [motion.get("style") for motion in ds.motions]
+        self.active = len({style for _, style in self.labels}) >= 2
+        if self.active:
+            means = [
+                F.normalize(judge.embed_texts(captions[label][:per_label]), dim=-1).mean(0) for label in self.labels
+            ]
+            self.prototypes = F.normalize(torch.stack(means), dim=-1)  # (labels, D)
+
+    def score(self, motion_emb: torch.Tensor, clips: Sequence[Clip]) -> dict[str, float]:
+        """{"style_accuracy": share of motions whose nearest label has their clip's style}, or {}."""
+        if not self.active:
+            return {}
+        nearest = (F.normalize(motion_emb, dim=-1) @ self.prototypes.T).argmax(-1).tolist()
+        hits = [self.labels[i][1] == self.styles[c.motion] for i, c in zip(nearest, clips)]
+        return {"style_accuracy": float(np.mean(hits))}
+
+
 @dataclass
 class Clip:
     motion: int
@@ -287,13 +319,14 @@ def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], d
 
 
 def _reconstruction_metrics(judge: Judge, rows: dict[str, list], texts: torch.Tensor, train_emb: torch.Tensor,
-                            protocol: Protocol) -> dict[str, dict[str, float]]:  # fmt: skip
+                            protocol: Protocol, styles: StyleReader, clips: list[Clip]) -> dict[str, dict[str, float]]:  # fmt: skip
     truth = rows["truth"]
     truth_emb, physical = judge.embed(truth), _physical(truth)
     scores = {
         "real": {
             "fid": fid(train_emb, truth_emb),
             **_alignment(texts, truth_emb, protocol),
+            **styles.score(truth_emb, clips),
             "skeleton_error_mm": physical["skeleton_error_mm"],
             "skating_ratio": physical["skating_ratio"],
         }
@@ -305,6 +338,7 @@ def _reconstruction_metrics(judge: Judge, rows: dict[str, list], texts: torch.Te
         scores[name] = {
             "fid": fid(truth_emb, emb),
             **_alignment(texts, emb, protocol),
+            **styles.score(emb, clips),
             "mpjpe_mm": 1000 * float(np.mean([float(mpjpe(p, t)) for (p, _), (t, _) in zip(motions, truth)])),
             "skeleton_error_mm": physical["skeleton_error_mm"],
             "jitter_error": float(np.mean([float(jitter_error(p, t)) for (p, _), (t, _) in zip(motions, truth)])),
@@ -367,6 +401,7 @@ def eval_vae(bundle_or_vae_dir: str | Path, evaluator_dir: str | Path, data_dir:
     ds = SkeleMotion(data_dir, split)
     protocol = (protocol or (QUICK if quick else FULL)).fitted(len(ds))
     train_emb = _train_embeddings(judge, data_dir)
+    styles = StyleReader(judge, ds)
     checkpoints = {"SR-VAE": _vae_dir(bundle_or_vae_dir)} | {k: _vae_dir(v) for k, v in (ablations or {}).items()}
     models = {name: SRVAE.from_pretrained(path, device=device) for name, path in checkpoints.items()}
     settings: dict[str, dict[str, Any]] = {}
@@ -377,7 +412,9 @@ def eval_vae(bundle_or_vae_dir: str | Path, evaluator_dir: str | Path, data_dir:
             texts = judge.embed_texts([c.caption for c in clips])
             for name, (model, normalizer) in models.items():
                 rows = _reconstruct(model, normalizer, ds, clips, device, rotation_weight)
-                for row, scores in _reconstruction_metrics(judge, rows, texts, train_emb, protocol).items():
+                for row, scores in _reconstruction_metrics(
+                    judge, rows, texts, train_emb, protocol, styles, clips
+                ).items():
                     if row == "real" and name != "SR-VAE":
                         continue
                     key = f"real {split} (reference)" if row == "real" else f"{name}, {row}"
@@ -468,7 +505,7 @@ def _as_motions(positions: list[np.ndarray], jobs: list[Job]) -> list[tuple[torc
 
 
 def _t2m_repeat(generate: Generator, judge: Judge, ds: SkeleMotion, train_emb: torch.Tensor, protocol: Protocol,
-                rng: np.random.Generator, setting: str, max_frames: int) -> dict[str, dict[str, float]]:  # fmt: skip
+                rng: np.random.Generator, setting: str, max_frames: int, styles: StyleReader) -> dict[str, dict[str, float]]:  # fmt: skip
     batches = sample_clips(ds, protocol, rng, setting, max_frames=max_frames)
     clips = [c for b in batches for c in b]
     jobs = _jobs(clips, ds, rng)
@@ -485,12 +522,14 @@ def _t2m_repeat(generate: Generator, judge: Judge, ds: SkeleMotion, train_emb: t
         "real": {
             "fid": fid(train_emb, real_emb),
             **_alignment(texts, real_emb, protocol),
+            **styles.score(real_emb, clips),
             "diversity": diversity(real_emb, protocol.diversity_pairs, seed),
             **_physical(real),
         },
         "generated": {
             "fid": fid(real_emb, gen_emb),
             **_alignment(texts, gen_emb, protocol),
+            **styles.score(gen_emb, clips),
             "diversity": diversity(gen_emb, protocol.diversity_pairs, seed),
             "multimodality": multimodality(mm_emb.transpose(0, 1), protocol.mm_pairs, seed),
             **_physical(generated),
@@ -519,12 +558,13 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
         )
         generator, model_id, max_frames = pipeline_generator(pipeline), pipeline.model_id, pipeline.max_frames
     train_emb = _train_embeddings(judge, data_dir)
+    styles = StyleReader(judge, ds)
     settings = {}
     for setting in ("canonical", "random"):
         per_repeat: dict[str, list[dict[str, float]]] = {"real": [], "generated": []}
         for r in range(protocol.repeats):
             scores = _t2m_repeat(generator, judge, ds, train_emb, protocol, np.random.default_rng([seed, r]), setting,
-                                 max_frames)  # fmt: skip
+                                 max_frames, styles)  # fmt: skip
             for row, values in scores.items():
                 per_repeat[row].append(values)
         settings[setting] = {
@@ -635,12 +675,13 @@ def t2m_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
 # ---- output: markdown tables and JSON ----
 
 VAE_COLUMNS = [("fid", "FID↓", 3), ("top1", "Top 1↑", 3), ("top2", "Top 2↑", 3), ("top3", "Top 3↑", 3),
-               ("mpjpe_mm", "MPJPE (mm)↓", 1), ("skeleton_error_mm", "Skeleton error (mm)↓", 4),
-               ("jitter_error", "Jitter error (m/s³)↓", 2), ("skating_ratio", "Skating ratio↓", 3)]  # fmt: skip
-T2M_COLUMNS = [("fid", "FID↓", 3), ("top1", "Top 1↑", 3), ("top2", "Top 2↑", 3), ("top3", "Top 3↑", 3),
-               ("matching", "Matching↓", 3), ("diversity", "Diversity→", 3), ("multimodality", "MModality↑", 3),
-               ("skeleton_error_mm", "Skeleton error (mm)↓", 4), ("jitter", "Jitter (m/s³)", 2),
+               ("style_accuracy", "Style↑", 3), ("mpjpe_mm", "MPJPE (mm)↓", 1),
+               ("skeleton_error_mm", "Skeleton error (mm)↓", 4), ("jitter_error", "Jitter error (m/s³)↓", 2),
                ("skating_ratio", "Skating ratio↓", 3)]  # fmt: skip
+T2M_COLUMNS = [("fid", "FID↓", 3), ("top1", "Top 1↑", 3), ("top2", "Top 2↑", 3), ("top3", "Top 3↑", 3),
+               ("matching", "Matching↓", 3), ("style_accuracy", "Style↑", 3), ("diversity", "Diversity→", 3),
+               ("multimodality", "MModality↑", 3), ("skeleton_error_mm", "Skeleton error (mm)↓", 4),
+               ("jitter", "Jitter (m/s³)", 2), ("skating_ratio", "Skating ratio↓", 3)]  # fmt: skip
 SETTING_TITLES = {
     "canonical": "Canonical default skeleton",
     "random": "Random skeletons (the split's skeleton table)",

@@ -70,11 +70,31 @@ def test_oracle_generator_reproduces_the_real_rows(tiny_dataset, evaluator_dir):
         (_, real), (_, gen) = rows.items()
         assert gen["fid"]["mean"] == pytest.approx(0.0, abs=1e-4), setting
         assert gen["multimodality"]["mean"] == pytest.approx(0.0, abs=1e-6)
-        for key in ("top1", "top2", "top3", "matching", "diversity", "jitter", "skating_ratio", "skeleton_error_mm"):
+        for key in ("top1", "top2", "top3", "matching", "style_accuracy", "diversity", "jitter", "skating_ratio",
+                    "skeleton_error_mm"):  # fmt: skip
             assert gen[key]["mean"] == pytest.approx(real[key]["mean"], abs=1e-5), (setting, key)
         assert real["fid"]["mean"] > 0  # test vs train differ
     bars = {b["bar"]: b["pass"] for b in report["bars"]}
     assert bars["R-precision top-3 ≥ 0.9 × real (canonical)"] and bars["jitter ≤ 1.2 × real (random)"]
+
+
+def test_style_reader_names_the_nearest_labels_style(tiny_dataset, evaluator_dir):
+    """A motion embedded at a label's prototype reads as that label's style; a split of one style has none."""
+    ds = SkeleMotion(tiny_dataset, "train")
+    reader = ev.StyleReader(ev.Judge(evaluator_dir), ds)
+    assert reader.active and len({style for _, style in reader.labels}) >= 2
+    own = {
+        label: next(m for m, x in enumerate(ds.motions) if (x["content"], x["style"]) == label)
+        for label in reader.labels
+    }
+    clips = [ev.Clip(own[label], 0, 0, 0, 4, "") for label in reader.labels]
+    assert reader.score(reader.prototypes * 3.0, clips) == {"style_accuracy": 1.0}  # scale does not matter
+    shifted = clips[1:] + clips[:1]  # each embedding now stands for the next label's motion
+    expected = np.mean([a[1] == b[1] for a, b in zip(reader.labels, reader.labels[1:] + reader.labels[:1])])
+    assert reader.score(reader.prototypes, shifted)["style_accuracy"] == pytest.approx(expected) and expected < 1
+    for motion in ds.motions:
+        motion["style"] = "normal"
+    assert ev.StyleReader(ev.Judge(evaluator_dir), ds).score(reader.prototypes, clips) == {}
 
 
 def test_eval_t2m_quick_on_a_random_bundle(tiny_dataset, evaluator_dir, bundle_dir, tmp_path):
