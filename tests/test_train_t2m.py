@@ -122,7 +122,7 @@ def test_init_from_warm_starts_a_new_run(tokens, tmp_path):
     assert torch.load(warm / "trainer_state.pt", weights_only=True)["step"] == 1
 
 
-def test_bundle_from_trained_parts_generates(tokens, tmp_path):
+def test_bundle_from_trained_parts_generates(tokens, tmp_path, capsys):
     root, tok = tokens
     runs = {k: train_t2m(k, TINY, tok, tmp_path / k, HASH, max_steps=2) for k in ("mask", "res", "length")}
     parts = (root / "vae", runs["mask"], runs["res"], runs["length"])
@@ -145,9 +145,11 @@ def test_bundle_from_trained_parts_generates(tokens, tmp_path):
     no_section.write_text("guidance_mask: 1.0\n")  # the fields without their `sampling:` section
     args = argparse.Namespace(vae=parts[0], mask=parts[1], res=parts[2], length=parts[3], out=tmp_path / "nosec",
                               name="x", notes="", dtype="float32", sampling=str(no_section))  # fmt: skip
-    with pytest.raises(ValueError, match="no `sampling:` section"):
-        run_bundle(args)
+    assert run_bundle(args) == 2  # one line on stderr, no traceback
+    assert "no `sampling:` section" in capsys.readouterr().err
     assert not (tmp_path / "nosec").exists()
+    args.sampling, args.res = None, parts[1]  # a masked-transformer checkpoint given as the residual one
+    assert run_bundle(args) == 2 and "holds a 'mask' checkpoint" in capsys.readouterr().err
 
 
 def test_float16_bundle_is_half_the_size_and_generates_nearly_the_same_motion(tokens, tmp_path):

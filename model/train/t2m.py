@@ -15,6 +15,7 @@ import argparse
 import hashlib
 import json
 import math
+import sys
 import time
 import zlib
 from dataclasses import dataclass
@@ -26,7 +27,7 @@ import torch
 from safetensors.torch import load_file
 from torch import nn
 
-from ..bundle import T2MConfig, build_token_models, save_bundle
+from ..bundle import BundleError, T2MConfig, build_token_models, save_bundle
 from ..config import dataclass_from_dict, read_config
 from ..dataset.captions import make_captions
 from ..pipeline import sampling_from_dict
@@ -411,12 +412,20 @@ def add_bundle_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_bundle(args: argparse.Namespace) -> int:
+    """`omniskel bundle build`: a wrong part or setting is one line on stderr and exit status 2, not a traceback
+    (nothing is written then)."""
     dtype = getattr(torch, args.dtype)
-    sampling = None
-    if args.sampling:
-        config = read_config(args.sampling)
-        if "sampling" not in config:
-            raise ValueError(f"--sampling {args.sampling}: no `sampling:` section")
-        sampling = config["sampling"]
-    print(build_bundle(args.vae, args.mask, args.res, args.length, args.out, args.name, args.notes, dtype, sampling))
+    try:
+        sampling = None
+        if args.sampling:
+            config = read_config(args.sampling)
+            if "sampling" not in config:
+                raise ValueError(f"--sampling {args.sampling}: no `sampling:` section")
+            sampling = config["sampling"]
+        model_id = build_bundle(args.vae, args.mask, args.res, args.length, args.out, args.name, args.notes, dtype,
+                                sampling)  # fmt: skip
+    except (ValueError, FileNotFoundError, BundleError) as exc:
+        print(f"omniskel bundle build: {exc}", file=sys.stderr)
+        return 2
+    print(model_id)
     return 0
