@@ -164,9 +164,6 @@ class Judge:
         return {"label": LABEL, "directory": str(self.directory), "own_quality": self.report}
 
 
-# ---- sampling the evaluation clips (shared by every row of one repeat, so rows are comparable) ----
-
-
 class StyleReader:
     """Style accuracy. The evaluator has no style head, so a motion's style is that of the nearest (content, style)
     label by cosine similarity to the label's prototype: the mean unit text embedding of up to `per_label` of its
@@ -194,6 +191,9 @@ class StyleReader:
         nearest = (F.normalize(motion_emb, dim=-1) @ self.prototypes.T).argmax(-1).tolist()
         hits = [self.labels[i][1] == self.styles[c.motion] for i, c in zip(nearest, clips)]
         return {"style_accuracy": float(np.mean(hits))}
+
+
+# ---- sampling the evaluation clips (shared by every row of one repeat, so rows are comparable) ----
 
 
 @dataclass
@@ -319,7 +319,8 @@ def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], d
 
 
 def _reconstruction_metrics(judge: Judge, rows: dict[str, list], texts: torch.Tensor, train_emb: torch.Tensor,
-                            protocol: Protocol, styles: StyleReader, clips: list[Clip]) -> dict[str, dict[str, float]]:  # fmt: skip
+                            protocol: Protocol, styles: StyleReader,
+                            clips: list[Clip]) -> dict[str, dict[str, float]]:  # fmt: skip
     truth = rows["truth"]
     truth_emb, physical = judge.embed(truth), _physical(truth)
     scores = {
@@ -505,7 +506,8 @@ def _as_motions(positions: list[np.ndarray], jobs: list[Job]) -> list[tuple[torc
 
 
 def _t2m_repeat(generate: Generator, judge: Judge, ds: SkeleMotion, train_emb: torch.Tensor, protocol: Protocol,
-                rng: np.random.Generator, setting: str, max_frames: int, styles: StyleReader) -> dict[str, dict[str, float]]:  # fmt: skip
+                rng: np.random.Generator, setting: str, max_frames: int,
+                styles: StyleReader) -> dict[str, dict[str, float]]:  # fmt: skip
     batches = sample_clips(ds, protocol, rng, setting, max_frames=max_frames)
     clips = [c for b in batches for c in b]
     jobs = _jobs(clips, ds, rng)

@@ -10,8 +10,9 @@ Paper §3.4, one batched function for the CLI and the service:
 
 CFG is one forward over [conditional; unconditional] rows (conditional only when every scale in the batch is
 1). Every random draw of request i comes from its own `torch.Generator` (seeded by the request), with shapes
-that depend on that request only, so a request gives the same tokens alone or in any batch. The decoder is convolutional in time, so padding to a common
-length would change a clip's last frames; it runs once per group of equal token counts instead.
+that depend on that request only, so a request gives the same tokens alone or in any batch. The decoder is
+convolutional in time, so padding to a common length would change a clip's last frames; it runs once per group
+of equal token counts instead.
 
 This module's request/result types are the contract the CLI and the service build on.
 """
