@@ -31,6 +31,7 @@ import argparse
 import json
 import math
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -633,6 +634,9 @@ def text_control(generate: Generator, judge: Judge, actions: dict[str, list[str]
         predictions[name] = labels
     names = list(skeletons)
     consistent = np.mean([len({predictions[n][i] for n in names}) == 1 for i in range(len(cases))])
+    per_prompt: dict[tuple[str, str], Counter[str]] = {}  # (action, prompt) → labels over seeds and skeletons
+    for i, (a, p, _) in enumerate(cases):
+        per_prompt.setdefault((a, p), Counter()).update(predictions[n][i] for n in names)
     return {
         "prompts": sum(len(p) for p in known.values()),
         "generations_per_prompt_and_skeleton": seeds,
@@ -642,6 +646,15 @@ def text_control(generate: Generator, judge: Judge, actions: dict[str, list[str]
         "per_skeleton": per_skeleton,
         "per_action": by_action,
         "same_action_on_all_skeletons": float(consistent),
+        "per_prompt": [
+            {
+                "action": a,
+                "prompt": p,
+                "accuracy": labels[a] / labels.total(),
+                "classified_as": dict(labels.most_common()),
+            }
+            for (a, p), labels in per_prompt.items()
+        ],
     }
 
 
@@ -735,34 +748,47 @@ def render_markdown(report: dict[str, Any]) -> str:
                   f"(chance {t['chance']:.4f})."]  # fmt: skip
     for key, title in (("text_control", "durations from the length estimator, as served"),
                        ("text_control_fixed_duration", "every prompt at a fixed length")):  # fmt: skip
-        if key not in report:
-            continue
-        tc = report[key]
-        duration = tc["duration_s"] if isinstance(tc["duration_s"], str) else f"{tc['duration_s']} s"
-        lines += ["", f"## Text control: paraphrased prompts, {title} (content head of the project evaluator)", "",
-                  f"{tc['prompts']} prompts × {tc['generations_per_prompt_and_skeleton']} seed(s), duration: "
-                  f"{duration} (mean {tc['mean_duration_s']:.1f} s); "
-                  f"same action on all skeletons: {tc['same_action_on_all_skeletons']:.3f}"
-                  + (f"; skipped (unknown to the evaluator): {', '.join(tc['skipped_unknown_actions'])}"
-                     if tc["skipped_unknown_actions"] else ""), "",
-                  "| Skeleton | Accuracy | Skeleton error (mm) |", "|---|---|---|"]  # fmt: skip
-        lines += [
-            f"| {n} | {r['accuracy']:.3f} | {r['skeleton_error_mm']:.4f} |" for n, r in tc["per_skeleton"].items()
-        ]
-        names = list(tc["per_action"])
-        lines += [
-            "",
-            "Accuracy per action:",
-            "",
-            "| Action | " + " | ".join(names) + " |",
-            "|---" * (len(names) + 1) + "|",
-        ]
-        lines += [f"| {a} | " + " | ".join(f"{tc['per_action'][n][a]:.2f}" for n in names) + " |"
-                  for a in tc["per_action"][names[0]]]  # fmt: skip
+        if key in report:
+            lines += text_control_markdown(report[key], title)
     lines += ["", "## Quality bars (issue 7)", "", "| Bar | Value | Threshold | Pass |", "|---|---|---|---|"]
     lines += [f"| {b['bar']} | {b['value']:.4g} {b['unit']} | {b['threshold']:.4g} | {'yes' if b['pass'] else 'NO'} |"
               for b in report["bars"]]  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def text_control_markdown(tc: dict[str, Any], title: str) -> list[str]:
+    """Lines of one text-control section: accuracy per skeleton and per action, then the missed prompts."""
+    lines: list[str] = []
+    duration = tc["duration_s"] if isinstance(tc["duration_s"], str) else f"{tc['duration_s']} s"
+    lines += ["", f"## Text control: paraphrased prompts, {title} (content head of the project evaluator)", "",
+              f"{tc['prompts']} prompts × {tc['generations_per_prompt_and_skeleton']} seed(s), duration: "
+              f"{duration} (mean {tc['mean_duration_s']:.1f} s); "
+              f"same action on all skeletons: {tc['same_action_on_all_skeletons']:.3f}"
+              + (f"; skipped (unknown to the evaluator): {', '.join(tc['skipped_unknown_actions'])}"
+                 if tc["skipped_unknown_actions"] else ""), "",
+              "| Skeleton | Accuracy | Skeleton error (mm) |", "|---|---|---|"]  # fmt: skip
+    lines += [f"| {n} | {r['accuracy']:.3f} | {r['skeleton_error_mm']:.4f} |" for n, r in tc["per_skeleton"].items()]
+    names = list(tc["per_action"])
+    lines += [
+        "",
+        "Accuracy per action:",
+        "",
+        "| Action | " + " | ".join(names) + " |",
+        "|---" * (len(names) + 1) + "|",
+    ]
+    lines += [f"| {a} | " + " | ".join(f"{tc['per_action'][n][a]:.2f}" for n in names) + " |"
+              for a in tc["per_action"][names[0]]]  # fmt: skip
+    missed = sorted((r for r in tc.get("per_prompt", []) if r["accuracy"] < 1), key=lambda r: r["accuracy"])
+    if missed:
+        lines += ["", "Prompts not always recognised (all skeletons and seeds; what the evaluator took them for):",
+                  "", "| Prompt | Action | Accuracy | Classified as |", "|---|---|---|---|"]  # fmt: skip
+        lines += [
+            f"| {r['prompt']} | {r['action']} | {r['accuracy']:.2f} | "
+            + ", ".join(f"{label} {n}" for label, n in r["classified_as"].items())
+            + " |"
+            for r in missed
+        ]
+    return lines
 
 
 def write_report(report: dict[str, Any], out_dir: str | Path) -> tuple[Path, Path]:

@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from omniskel.model import evaluation as ev
 from omniskel.model.bundle import make_random_bundle
@@ -97,6 +98,26 @@ def test_style_reader_names_the_nearest_labels_style(tiny_dataset, evaluator_dir
     assert ev.StyleReader(ev.Judge(evaluator_dir), ds).score(reader.prototypes, clips) == {}
 
 
+def test_text_control_names_what_each_prompt_was_taken_for(tiny_dataset, evaluator_dir):
+    """A generator that answers every prompt with one real clip: every prompt is classified as that clip's
+    label on every skeleton and seed, so exactly the prompts of that action are right."""
+    ds = SkeleMotion(tiny_dataset, "train")
+    judge = ev.Judge(evaluator_dir)
+    clip = ds.sequence(0)[0][:60]
+    label = judge.classify([(torch.as_tensor(clip), torch.as_tensor(ds.sequence(0)[1]))])[0]
+    actions, skeletons = ev.load_paraphrases(ev.PARAPHRASES)
+    report = ev.text_control(lambda jobs: [clip] * len(jobs), judge, actions, skeletons, seeds=2)
+    known = [a for a in actions if a in judge.contents]
+    assert [r["prompt"] for r in report["per_prompt"]] == [p for a in known for p in actions[a]]
+    for row in report["per_prompt"]:
+        assert row["classified_as"] == {label: 2 * len(skeletons)}
+        assert row["accuracy"] == float(row["action"] == label)
+    text = "\n".join(ev.text_control_markdown(report, "as served"))
+    missed = [r for r in report["per_prompt"] if r["action"] != label]
+    assert missed and all(f"| {r['prompt']} | {r['action']} | 0.00 | {label} {2 * len(skeletons)} |" in text
+                          for r in missed)  # fmt: skip
+
+
 def test_eval_t2m_quick_on_a_random_bundle(tiny_dataset, evaluator_dir, bundle_dir, tmp_path):
     report = ev.eval_t2m(bundle_dir, evaluator_dir, tiny_dataset, "test", quick=True)
     assert report["evaluator"]["label"] == "project evaluator" and report["protocol"]["repeats"] == 2
@@ -112,6 +133,10 @@ def test_eval_t2m_quick_on_a_random_bundle(tiny_dataset, evaluator_dir, bundle_d
     assert set(tc["per_skeleton"]) == {"default", "child", "tall_adult", "asymmetric"}
     assert "wave-both-hands" in tc["skipped_unknown_actions"]  # not in the fixture's train split
     assert all(0 <= r["accuracy"] <= 1 and r["skeleton_error_mm"] < 1e-3 for r in tc["per_skeleton"].values())
+    mean_over_prompts = np.mean([r["accuracy"] for r in tc["per_prompt"]])
+    assert mean_over_prompts == pytest.approx(np.mean([r["accuracy"] for r in tc["per_skeleton"].values()]))
+    generations = tc["generations_per_prompt_and_skeleton"] * len(tc["per_skeleton"])
+    assert all(sum(r["classified_as"].values()) == generations for r in tc["per_prompt"])
     fixed = report["text_control_fixed_duration"]
     assert tc["duration_s"] == "length estimator" and fixed["duration_s"] == fixed["mean_duration_s"] == 4.0
     assert set(fixed["per_skeleton"]) == set(tc["per_skeleton"])
