@@ -758,15 +758,14 @@ def render_markdown(report: dict[str, Any]) -> str:
 
 def text_control_markdown(tc: dict[str, Any], title: str) -> list[str]:
     """Lines of one text-control section: accuracy per skeleton and per action, then the missed prompts."""
-    lines: list[str] = []
     duration = tc["duration_s"] if isinstance(tc["duration_s"], str) else f"{tc['duration_s']} s"
-    lines += ["", f"## Text control: paraphrased prompts, {title} (content head of the project evaluator)", "",
-              f"{tc['prompts']} prompts × {tc['generations_per_prompt_and_skeleton']} seed(s), duration: "
-              f"{duration} (mean {tc['mean_duration_s']:.1f} s); "
-              f"same action on all skeletons: {tc['same_action_on_all_skeletons']:.3f}"
-              + (f"; skipped (unknown to the evaluator): {', '.join(tc['skipped_unknown_actions'])}"
-                 if tc["skipped_unknown_actions"] else ""), "",
-              "| Skeleton | Accuracy | Skeleton error (mm) |", "|---|---|---|"]  # fmt: skip
+    lines = ["", f"## Text control: paraphrased prompts, {title} (content head of the project evaluator)", "",
+             f"{tc['prompts']} prompts × {tc['generations_per_prompt_and_skeleton']} seed(s), duration: "
+             f"{duration} (mean {tc['mean_duration_s']:.1f} s); "
+             f"same action on all skeletons: {tc['same_action_on_all_skeletons']:.3f}"
+             + (f"; skipped (unknown to the evaluator): {', '.join(tc['skipped_unknown_actions'])}"
+                if tc["skipped_unknown_actions"] else ""), "",
+             "| Skeleton | Accuracy | Skeleton error (mm) |", "|---|---|---|"]  # fmt: skip
     lines += [f"| {n} | {r['accuracy']:.3f} | {r['skeleton_error_mm']:.4f} |" for n, r in tc["per_skeleton"].items()]
     names = list(tc["per_action"])
     lines += [
