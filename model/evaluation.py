@@ -777,7 +777,7 @@ def text_control_markdown(tc: dict[str, Any], title: str) -> list[str]:
     ]
     lines += [f"| {a} | " + " | ".join(f"{tc['per_action'][n][a]:.2f}" for n in names) + " |"
               for a in tc["per_action"][names[0]]]  # fmt: skip
-    missed = sorted((r for r in tc.get("per_prompt", []) if r["accuracy"] < 1), key=lambda r: r["accuracy"])
+    missed = sorted((r for r in tc["per_prompt"] if r["accuracy"] < 1), key=lambda r: r["accuracy"])
     if missed:
         lines += ["", "Prompts not always recognised (all skeletons and seeds; what the evaluator took them for):",
                   "", "| Prompt | Action | Accuracy | Classified as |", "|---|---|---|---|"]  # fmt: skip
