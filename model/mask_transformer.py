@@ -36,21 +36,37 @@ class MaskTransformer(nn.Module):
         self.backbone = TokenTransformer(config, text_dim)
         self.head = nn.Linear(config.d_model, num_tokens)  # never predicts [MASK] or [PAD]
 
-    def forward(self, ids: torch.Tensor, text: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """ids: (B, N) codes / [MASK] / [PAD]; text: (B, text_dim), zeros = unconditional; valid: (B, N).
+    def forward(
+        self,
+        ids: torch.Tensor,
+        text: torch.Tensor,
+        valid: torch.Tensor,
+        words: torch.Tensor | None = None,
+        words_valid: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """ids: (B, N) codes / [MASK] / [PAD]; text: (B, text_dim), zeros = unconditional; valid: (B, N);
+        words (B, L, text_dim), words_valid (B, L): the caption's word pieces (`word_attention` only).
         Returns logits (B, N, K)."""
-        return self.head(self.backbone(self.token_emb(ids), text, valid))
+        return self.head(self.backbone(self.token_emb(ids), text, valid, words=words, words_valid=words_valid))
 
     def guided_logits(
-        self, ids: torch.Tensor, text: torch.Tensor, valid: torch.Tensor, scale: torch.Tensor
+        self,
+        ids: torch.Tensor,
+        text: torch.Tensor,
+        valid: torch.Tensor,
+        scale: torch.Tensor,
+        words: torch.Tensor | None = None,
+        words_valid: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Classifier-free guidance with per-sample scales s (B,), conditional and unconditional rows in one
-        batched forward (`classifier_free_guidance`). Returns (B, N, K)."""
+        batched forward (`classifier_free_guidance`); unconditional rows see no words. Returns (B, N, K)."""
         B = ids.shape[0]
 
         def forward(conditions: torch.Tensor) -> torch.Tensor:
-            k = conditions.shape[0] // B
-            return self(ids.repeat(k, 1), conditions, valid.repeat(k, 1))
+            k = conditions.shape[0] // B  # 1: conditional rows only; 2: conditional, then unconditional
+            shown = None if words_valid is None else torch.cat((words_valid, torch.zeros_like(words_valid))[:k])
+            shown_words = None if words is None else words.repeat(k, 1, 1)
+            return self(ids.repeat(k, 1), conditions, valid.repeat(k, 1), shown_words, shown)
 
         return classifier_free_guidance(forward, text, scale)
 
@@ -78,12 +94,19 @@ class MaskTransformer(nn.Module):
         return x, chosen
 
     def loss(
-        self, ids: torch.Tensor, text: torch.Tensor, lengths: torch.Tensor, generator: torch.Generator | None = None
+        self,
+        ids: torch.Tensor,
+        text: torch.Tensor,
+        lengths: torch.Tensor,
+        generator: torch.Generator | None = None,
+        words: torch.Tensor | None = None,
+        words_valid: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Cross-entropy on the chosen positions, with condition dropout. Returns (loss, accuracy)."""
         x, chosen = self.corrupt(ids, lengths, generator)
         valid = x != self.pad_id
-        logits = self(x, self.backbone.drop_condition(text, generator), valid)
+        text, words_valid = self.backbone.drop_condition(text, words_valid, generator)
+        logits = self(x, text, valid, words, words_valid)
         target = ids[chosen]
         pred = logits[chosen]
         return F.cross_entropy(pred, target), (pred.argmax(-1) == target).float().mean()

@@ -2,7 +2,8 @@
 
 Paper §3.4, one batched function for the CLI and the service:
 
-    texts ──text encoder──▶ (B, D) ──length estimator (if no duration)──▶ token counts n_i
+    texts ──text encoder──▶ (B, D), and (B, L, D) word pieces for a `word_attention` masked transformer
+    ──length estimator (if no duration)──▶ token counts n_i
     masked transformer: all-[MASK] (B, N) → `steps` rounds of CFG logits → sample → keep the confident
     residual transformer: layers 1..Q−1, one CFG pass each                        → indices (B, N, Q)
     SR-VAE decoder with each request's own skeleton features → (B, 4N, 22, 21) normalised features
@@ -37,6 +38,7 @@ from .features import positions_from_features, skeleton_features
 from .mask_transformer import cosine_schedule
 from .mro import SERVED_ROTATION_WEIGHT, served_restoration
 from .skeleton import NUM_JOINTS, Skeleton
+from .text_encoder import pad_words
 
 FPS = 20
 MIN_DURATION_S = 0.5
@@ -253,6 +255,8 @@ class _Batch:
         self.skeletons = skeleton_features(lengths).to(device)  # (B, 22, 11)
         self.texts = [r.text for r in requests]
         self.text = torch.empty(0)  # (B, D) after the text stage
+        self.words: torch.Tensor | None = None  # (B, L, D) word-piece features, for a word_attention model
+        self.words_valid: torch.Tensor | None = None  # (B, L) bool
         self.frames: list[int] = []
         self.tokens: list[int] = []
         self.ids = torch.empty(0, dtype=torch.long)  # (B, N, Q) after the token stages
@@ -393,8 +397,12 @@ class Pipeline:
 
     def _text_stage(self, batch: _Batch) -> None:
         unique = sorted(set(batch.texts))
+        row = [unique.index(s) for s in batch.texts]
         table = self.bundle.text_encoder.encode(unique).to(self.device, torch.float32)  # (U, D)
-        batch.text = table[torch.tensor([unique.index(s) for s in batch.texts], device=self.device)]
+        batch.text = table[torch.tensor(row, device=self.device)]
+        if self.bundle.mask.config.word_attention:
+            words = self.bundle.text_encoder.encode_words(unique)
+            batch.words, batch.words_valid = (t.to(self.device) for t in pad_words([words[u] for u in row]))
 
     def _length_stage(self, batch: _Batch) -> None:
         """Frames per row: round(duration × 20), or 4 × a token count sampled by the length estimator."""
@@ -431,7 +439,8 @@ class Pipeline:
             is_mask = rank < n_mask[:, None]  # (B, N); never a padded position (score 1e5, ranked last)
             ids = ids.masked_fill(is_mask, model.mask_id)
             with self._autocast():
-                logits = model.guided_logits(ids, batch.text, valid, batch.guidance_mask).float()
+                logits = model.guided_logits(ids, batch.text, valid, batch.guidance_mask, batch.words,
+                                             batch.words_valid).float()  # fmt: skip
             pred = batch.sample(logits, is_mask)  # (M,) only the masked positions are sampled
             ids[is_mask] = pred
             picked = logits[is_mask]  # (M, K)

@@ -79,7 +79,8 @@ class ResidualTransformer(nn.Module):
         valid = torch.arange(N, device=ids.device)[None] < lengths[:, None]
         layer = self.sample_layer(B, ids.device, generator)
         x = ids.masked_fill(~valid[..., None], self.pad_id)
-        logits = self(x, layer, self.backbone.drop_condition(text, generator), valid)
+        text, _ = self.backbone.drop_condition(text, generator=generator)
+        logits = self(x, layer, text, valid)
         target = ids.gather(2, layer[:, None, None].expand(B, N, 1))[..., 0]
         pred, target = logits[valid], target[valid]
         return F.cross_entropy(pred, target), (pred.argmax(-1) == target).float().mean()

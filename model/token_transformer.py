@@ -4,6 +4,11 @@ Sequence = [text condition token, extra prefix tokens..., motion tokens...], sin
 motion tokens, a post-LN GELU `nn.TransformerEncoder`, and an output MLP on the motion positions. The two
 token models differ only in what they feed in (token ids vs. sums of lower-layer embeddings) and in their
 heads, which live in their own files.
+
+`word_attention` adds, after every encoder layer, cross-attention from the sequence to the caption's word-piece
+features (plus one learnt "no word" slot, so an unconditional row still has a key to attend to), scaled by
+tanh of a per-layer gate that starts at 0. Why: one pooled sentence vector blurs words such as "left" and
+"wave"; the gate at 0 makes a new model exactly the pooled-only one, so it can start from trained weights.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ class TokenTransformerConfig:
     dropout: float = 0.2
     cond_drop: float = 0.1  # probability of training a sample unconditionally (classifier-free guidance)
     max_tokens: int = 49  # 196 frames / 4
+    word_attention: bool = False  # gated cross-attention to the caption's word-piece features (module doc)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TokenTransformerConfig:
@@ -80,19 +86,38 @@ class TokenTransformer(nn.Module):
         )
         self.encoder = nn.TransformerEncoder(layer, config.n_layers, enable_nested_tensor=False)
         self.out = nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.LayerNorm(d, eps=1e-12))
+        if config.word_attention:
+            self.word_proj = nn.Sequential(nn.LayerNorm(text_dim), nn.Linear(text_dim, d))
+            self.no_word = nn.Parameter(torch.zeros(1, 1, d))
+            self.word_norms = nn.ModuleList(nn.LayerNorm(d) for _ in range(config.n_layers))
+            self.word_attn = nn.ModuleList(
+                nn.MultiheadAttention(d, config.n_heads, dropout=config.dropout, batch_first=True)
+                for _ in range(config.n_layers)
+            )
+            self.word_gates = nn.Parameter(torch.zeros(config.n_layers))
 
-    def drop_condition(self, text: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Zero each sample's text embedding with probability cond_drop (training only)."""
+    def drop_condition(
+        self, text: torch.Tensor, words_valid: torch.Tensor | None = None, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """With probability cond_drop per sample (training only), zero its text embedding and hide its words."""
         if not self.training or self.config.cond_drop <= 0:
-            return text
+            return text, words_valid
         keep = torch.rand(text.shape[0], 1, device=text.device, generator=generator) >= self.config.cond_drop
-        return text * keep.to(text)
+        return text * keep.to(text), None if words_valid is None else words_valid & keep
 
     def forward(
-        self, x: torch.Tensor, text: torch.Tensor, valid: torch.Tensor, prefix: torch.Tensor | None = None
+        self,
+        x: torch.Tensor,
+        text: torch.Tensor,
+        valid: torch.Tensor,
+        prefix: torch.Tensor | None = None,
+        words: torch.Tensor | None = None,
+        words_valid: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """x: (B, N, d) token embeddings; text: (B, text_dim), all-zero = unconditional; valid: (B, N) bool,
-        False at padding; prefix: (B, P, d) extra tokens after the condition. Returns (B, N, d)."""
+        False at padding; prefix: (B, P, d) extra tokens after the condition; words: (B, L, text_dim) word-piece
+        features with words_valid (B, L) bool, all False = unconditional (`word_attention` models only).
+        Returns (B, N, d)."""
         B, N, _ = x.shape
         x = x + self.positions[:N]
         parts = [self.cond_proj(text)[:, None, :]]  # (B, 1, d)
@@ -101,5 +126,15 @@ class TokenTransformer(nn.Module):
         n_prefix = sum(p.shape[1] for p in parts)
         seq = self.input_drop(torch.cat(parts + [x], dim=1))  # (B, n_prefix + N, d)
         pad = torch.cat((valid.new_zeros(B, n_prefix), ~valid), dim=1)  # True = ignore this key
-        h = self.encoder(seq, src_key_padding_mask=pad)
+        if self.config.word_attention:
+            if words is None or words_valid is None:
+                raise ValueError("a word_attention model needs the caption's word features")
+            keys = torch.cat((self.no_word.expand(B, 1, -1), self.word_proj(words)), dim=1)  # (B, 1 + L, d)
+            ignore = torch.cat((words_valid.new_zeros(B, 1), ~words_valid), dim=1)  # the no-word slot is never hidden
+        h = seq
+        for i, layer in enumerate(self.encoder.layers):
+            h = layer(h, src_key_padding_mask=pad)
+            if self.config.word_attention:
+                q = self.word_norms[i](h)
+                h = h + torch.tanh(self.word_gates[i]) * self.word_attn[i](q, keys, keys, key_padding_mask=ignore)[0]
         return self.out(h[:, n_prefix:])  # (B, N, d)

@@ -146,6 +146,19 @@ def test_training_paraphrases_teach_no_word_of_the_text_control_prompts():
     assert len(set(caps)) == 3 and not set(caps) & set(make_captions("walk", "exhausted", 30, np.random.default_rng(0)))
 
 
+def test_development_prompts_share_no_untaught_word_with_the_text_control_prompts():
+    """configs/eval/dev_paraphrases.yaml is for choices, paraphrases.yaml for the report: the words of their
+    own (in neither the corpus captions nor the training paraphrases) differ, and they cover the same actions."""
+    corpus = vocabulary("corpus")
+    taught = _words({k: corpus[k] for k in ("subjects", "templates", "nouns", "contents", "styles")})
+    taught |= _words(corpus["paraphrases"])
+    files = [yaml.safe_load((ROOT / "configs/eval" / f).read_text())["actions"]
+             for f in ("paraphrases.yaml", "dev_paraphrases.yaml")]  # fmt: skip
+    held_out, development = (_words(actions) - taught for actions in files)
+    assert development and held_out and not development & held_out
+    assert set(files[0]) == set(files[1])
+
+
 def test_rebuild_is_cached(tiny_dataset):
     card = json.loads((tiny_dataset / "card.json").read_text())
     again = build_dataset(DATA_CONFIG, tiny_dataset, source=CORPUS, members=TINY_CLIPS, progress=False)

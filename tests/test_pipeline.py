@@ -212,9 +212,9 @@ def test_masked_decoding_follows_the_cosine_schedule(pipe, monkeypatch):
     seen: list[torch.Tensor] = []
     original = model.guided_logits
 
-    def spy(ids, text, valid, scale):
+    def spy(ids, *conditions):
         seen.append(ids == model.mask_id)
-        return original(ids, text, valid, scale)
+        return original(ids, *conditions)
 
     monkeypatch.setattr(model, "guided_logits", spy)
     steps, frames = 7, 80

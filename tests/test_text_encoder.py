@@ -10,6 +10,7 @@ from omniskel.model.text_encoder import (
     HashTextEncoder,
     TextEncoderError,
     build_text_encoder,
+    pad_words,
 )
 
 
@@ -21,6 +22,12 @@ def test_hash_encoder_is_deterministic_normalised_and_word_based():
     torch.testing.assert_close(a[0], a[1])  # case and punctuation don't matter
     assert not torch.allclose(a[0], a[2])
     torch.testing.assert_close(HashTextEncoder(32).encode(["a person waves"])[0], a[0])  # new instance, same vector
+    words = enc.encode_words(["A person waves.", "a person jumps high"])
+    assert [w.shape for w in words] == [(3, 32), (4, 32)]
+    torch.testing.assert_close(words[0].mean(0) / words[0].mean(0).norm(), a[0])  # pooled = mean of the words
+    padded, valid = pad_words(words)
+    assert padded.shape == (2, 4, 32) and valid.tolist() == [[True] * 3 + [False], [True] * 4]
+    assert (padded[0, 3] == 0).all() and torch.equal(padded[1], words[1])
 
 
 def test_cache_encodes_each_caption_once_and_round_trips(tmp_path):
@@ -41,6 +48,12 @@ def test_cache_encodes_each_caption_once_and_round_trips(tmp_path):
     fresh.load(tmp_path / "cache.pt")
     torch.testing.assert_close(fresh.encode(["walk"]), first[:1])
     assert len(calls) == 1
+    words = cached.encode_words(["walk", "run run"])
+    cached.save(tmp_path / "cache.pt")
+    fresh = CachedTextEncoder(HashTextEncoder(16))
+    fresh.load(tmp_path / "cache.pt")
+    assert sorted(fresh.word_cache) == ["run run", "walk"]  # word features round-trip too
+    torch.testing.assert_close(fresh.word_cache["run run"], words[1])
     with pytest.raises(TextEncoderError, match="made by"):
         CachedTextEncoder(HashTextEncoder(8)).load(tmp_path / "cache.pt")
 
@@ -63,6 +76,10 @@ def test_packaged_minilm_loads_offline_and_embeds_meaning():
     assert e.shape == (3, 384)
     torch.testing.assert_close(e.norm(dim=-1), torch.ones(3), atol=1e-4, rtol=0)
     assert float(e[0] @ e[1]) > float(e[0] @ e[2]) + 0.2
+    words = enc.encode_words(["a person walks forward"])[0]  # [CLS] a person walks forward [SEP]
+    assert words.shape == (6, 384)
+    pooled = words.mean(0)
+    torch.testing.assert_close(pooled / pooled.norm(), e[0], atol=1e-4, rtol=0)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("transformers") is None, reason="needs the `text` extra")
@@ -84,3 +101,6 @@ def test_local_clip_directory_encodes_padded_batches(tmp_path):
     torch.testing.assert_close(both.norm(dim=-1), torch.ones(2))
     torch.testing.assert_close(both[0], enc.encode(["jump"])[0], atol=1e-5, rtol=1e-4)  # padding changes nothing
     assert not torch.allclose(both[0], both[1])
+    words = enc.encode_words(["jump", "a person waves the right hand"])
+    assert words[0].shape[1] == 24 and len(words[0]) < len(words[1])  # projected, padding dropped
+    torch.testing.assert_close(words[0], enc.encode_words(["jump"])[0], atol=1e-5, rtol=1e-4)

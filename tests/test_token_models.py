@@ -100,12 +100,67 @@ def test_condition_dropout_zeroes_whole_captions():
     torch.manual_seed(0)
     model = MaskTransformer(TokenTransformerConfig(d_model=32, n_heads=2, n_layers=1, d_ff=64, cond_drop=0.5), K, D)
     text = torch.randn(1000, D) + 3
-    dropped = model.backbone.drop_condition(text, torch.Generator().manual_seed(0))
+    words_valid = torch.ones(1000, 5, dtype=torch.bool)
+    dropped, shown = model.backbone.drop_condition(text, words_valid, torch.Generator().manual_seed(0))
     zero_rows = (dropped == 0).all(1)
     assert abs(float(zero_rows.float().mean()) - 0.5) < 0.06
     torch.testing.assert_close(dropped[~zero_rows], text[~zero_rows])
+    assert torch.equal(shown, ~zero_rows[:, None].expand(-1, 5))  # a dropped caption loses its words too
     model.eval()
-    assert model.backbone.drop_condition(text) is text
+    assert model.backbone.drop_condition(text)[0] is text
+
+
+WORDS_CFG = TokenTransformerConfig(**{**CFG.to_dict(), "word_attention": True})
+
+
+def words_batch(g: torch.Generator, B: int = 3, L: int = 5) -> tuple[torch.Tensor, torch.Tensor]:
+    words = torch.randn(B, L, D, generator=g)
+    valid = torch.arange(L)[None] < torch.tensor([[L], [2], [4]])[:B]
+    return words, valid
+
+
+def test_word_attention_starts_as_the_pooled_only_model(mask_model):
+    """Gates at 0: a new word_attention model loaded from a pooled-only one predicts exactly as it did."""
+    model = MaskTransformer(WORDS_CFG, K, D).eval()
+    missing, unexpected = model.load_state_dict(mask_model.state_dict(), strict=False)
+    assert not unexpected and all(k.startswith("backbone.word_") or k == "backbone.no_word" for k in missing)
+    g = torch.Generator().manual_seed(5)
+    ids, valid, text = (
+        torch.randint(0, K + 1, (3, 8), generator=g),
+        torch.ones(3, 8, dtype=torch.bool),
+        torch.randn(3, D),
+    )
+    words, words_valid = words_batch(g)
+    torch.testing.assert_close(model(ids, text, valid, words, words_valid), mask_model(ids, text, valid))
+    with pytest.raises(ValueError, match="needs the caption's word features"):
+        model(ids, text, valid)
+
+
+def test_open_gates_read_the_words_but_not_their_padding():
+    torch.manual_seed(0)
+    model = MaskTransformer(WORDS_CFG, K, D).eval()
+    with torch.no_grad():
+        model.backbone.word_gates.fill_(1.0)
+    g = torch.Generator().manual_seed(6)
+    ids, valid, text = (
+        torch.randint(0, K + 1, (3, 8), generator=g),
+        torch.ones(3, 8, dtype=torch.bool),
+        torch.randn(3, D),
+    )
+    words, words_valid = words_batch(g)
+    base = model(ids, text, valid, words, words_valid)
+    other_pad = words.clone()
+    other_pad[~words_valid] = torch.randn(int((~words_valid).sum()), D, generator=g)
+    torch.testing.assert_close(model(ids, text, valid, other_pad, words_valid), base)
+    other_words = words.clone()
+    other_words[words_valid] = torch.randn(int(words_valid.sum()), D, generator=g)
+    assert (model(ids, text, valid, other_words, words_valid) - base).abs().amax(dim=(1, 2)).min() > 1e-3
+    # CFG: the unconditional rows see no words (and a zero text vector)
+    scale = torch.tensor([4.0, 1.0, 0.0])
+    cond = base
+    uncond = model(ids, torch.zeros_like(text), valid, words, torch.zeros_like(words_valid))
+    guided = model.guided_logits(ids, text, valid, scale, words, words_valid)
+    torch.testing.assert_close(guided, uncond + scale[:, None, None] * (cond - uncond), rtol=1e-4, atol=1e-5)
 
 
 def test_residual_sees_only_lower_layers_and_ties_heads(res_model):

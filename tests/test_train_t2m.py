@@ -97,6 +97,32 @@ def test_paraphrase_config_trains(tokens, tmp_path):
     assert saved["t2m"]["text_augmentation"] == {"share": 0.5, "per_label": 4, "seed": 3}
 
 
+def test_word_attention_warm_starts_trains_and_generates(tokens, tmp_path):
+    """A word_attention masked transformer starts from a pooled-only run (gates at 0), trains, is bundled, and
+    its pipeline passes the words: generation follows the words once the gates are open."""
+    root, tok = tokens
+    config = tmp_path / "words.yaml"
+    config.write_text(f"base: {TINY}\nmask: {{word_attention: true}}\n")
+    plain = train_t2m("mask", TINY, tok, tmp_path / "plain", HASH, max_steps=2)
+    words = train_t2m("mask", config, tok, tmp_path / "words", HASH, max_steps=3, init_from=plain)
+    trained = load_file(str(words / "model.safetensors"))
+    assert float(trained["backbone.word_gates"].abs().max()) > 0  # the gates moved off 0
+    runs = {k: train_t2m(k, TINY, tok, tmp_path / k, HASH, max_steps=2) for k in ("res", "length")}
+    build_bundle(root / "vae", words, runs["res"], runs["length"], tmp_path / "bundle", name="w")
+    bundle = load_bundle(tmp_path / "bundle")
+    assert bundle.mask.config.word_attention
+    with torch.no_grad():
+        bundle.mask.backbone.word_gates.fill_(1.0)
+        bundle.mask.backbone.cond_proj.weight.zero_()  # only the words tell the captions apart now
+    pipe = Pipeline(bundle)
+
+    def tokens_of(text: str) -> np.ndarray:
+        return pipe.generate([GenerationRequest(text, presets()["default"], 3.0, 5)])[0].tokens
+
+    assert not np.array_equal(tokens_of("a person walks"), tokens_of("a person waves"))
+    assert np.array_equal(tokens_of("a person walks"), tokens_of("A person walks."))  # same words, same tokens
+
+
 @pytest.mark.parametrize("kind", ["mask", "res", "length"])
 def test_training_resumes_exactly(tokens, tmp_path, kind):
     _, tok = tokens

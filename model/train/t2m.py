@@ -32,7 +32,7 @@ from ..config import dataclass_from_dict, read_config
 from ..dataset.captions import make_captions
 from ..pipeline import sampling_from_dict
 from ..sr_vae import SRVAE, SRVAEConfig
-from ..text_encoder import CachedTextEncoder, build_text_encoder
+from ..text_encoder import CachedTextEncoder, build_text_encoder, pad_words
 from .common import (
     RunLogger,
     TrainConfig,
@@ -151,26 +151,40 @@ class _Loss(nn.Module):
     def __init__(self, model: nn.Module, kind: str):
         super().__init__()
         self.model, self.kind = model, kind
+        self.uses_words = kind == "mask" and model.config.word_attention
 
-    def forward(self, ids: torch.Tensor, text: torch.Tensor, n: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def conditions(self, encoder: CachedTextEncoder, texts: list[str], device: torch.device) -> list[torch.Tensor]:
+        """The text inputs of the network: the pooled embeddings, and the padded word features if it reads them."""
+        out = [encoder.encode(texts)]
+        if self.uses_words:
+            out += pad_words(encoder.encode_words(texts))
+        return [t.to(device) for t in out]
+
+    def forward(self, ids: torch.Tensor, n: torch.Tensor, text: torch.Tensor, words: torch.Tensor | None = None,
+                words_valid: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
         if self.kind == "mask":
-            return self.model.loss(ids[..., 0], text, n)
+            return self.model.loss(ids[..., 0], text, n, words=words, words_valid=words_valid)
         if self.kind == "res":
             return self.model.loss(ids, text, n)
         return self.model.loss(text, n)
 
 
-def _text_encoder(reference: dict[str, Any] | None, tokens_dir: Path, captions: list[str]) -> CachedTextEncoder:
-    """The frozen encoder with every caption embedded once; the cache file is keyed by the encoder reference."""
+def _text_encoder(reference: dict[str, Any] | None, tokens_dir: Path, captions: list[str],
+                  words: bool = False) -> CachedTextEncoder:  # fmt: skip
+    """The frozen encoder with every caption embedded once (and its word features, with `words`); the cache
+    file is keyed by the encoder reference."""
     encoder = CachedTextEncoder(build_text_encoder(reference))
     key = hashlib.sha256(json.dumps(encoder.reference, sort_keys=True).encode()).hexdigest()[:12]
     cache = tokens_dir / f"text_cache_{key}.pt"
     if cache.is_file():
         encoder.load(cache)
     missing = [c for c in captions if c not in encoder.cache]
-    if missing:
-        for i in range(0, len(missing), 256):
-            encoder.encode(missing[i : i + 256])
+    missing_words = [c for c in captions if c not in encoder.word_cache] if words else []
+    for i in range(0, len(missing), 256):
+        encoder.encode(missing[i : i + 256])
+    for i in range(0, len(missing_words), 256):
+        encoder.encode_words(missing_words[i : i + 256])
+    if missing or missing_words:
         encoder.save(cache)
     return encoder
 
@@ -187,7 +201,7 @@ def evaluate(loss: _Loss, data: TokenData, encoder: CachedTextEncoder, batches: 
         torch.manual_seed(EVAL_SEED)
         for _ in range(batches):
             ids, n, texts = data.sample(batch, rng)
-            value, acc = loss(ids.to(device), encoder.encode(texts).to(device), n.to(device))
+            value, acc = loss(ids.to(device), n.to(device), *loss.conditions(encoder, texts, device))
             totals["loss"] += float(value) / batches
             totals["accuracy"] += float(acc) / batches
     loss.train(was_training)
@@ -223,7 +237,8 @@ def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_di
             train_data.add_paraphrases(augmentation)
         if kind != "length":
             train_data.crop = TokenCrop.from_dict(config.token_crop)
-        encoder = _text_encoder(text_encoder, tokens_dir, train_data.all_captions() + test_data.all_captions())
+        words = kind == "mask" and config.mask.word_attention
+        encoder = _text_encoder(text_encoder, tokens_dir, train_data.all_captions() + test_data.all_captions(), words)
         nets = dict(zip(KINDS, build_token_models(config, vae_config, encoder.dim)))
         model = nets[kind].to(rt.device)
         if init_from is not None:
@@ -255,9 +270,9 @@ def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_di
         t_start = time.perf_counter()
         while step < cfg.max_steps:
             ids, n, texts = train_data.sample(local_batch, data_rng)
-            text = encoder.encode(texts).to(rt.device)
+            conditions = loss_fn.conditions(encoder, texts, rt.device)
             with autocast(rt, cfg):
-                value, acc = ddp(ids.to(rt.device), text, n.to(rt.device))
+                value, acc = ddp(ids.to(rt.device), n.to(rt.device), *conditions)
             optimizer.zero_grad(set_to_none=True)
             scaler.scale(value).backward()
             scaler.step(optimizer)
