@@ -113,10 +113,13 @@ def test_condition_dropout_zeroes_whole_captions():
 WORDS_CFG = TokenTransformerConfig(**{**CFG.to_dict(), "word_attention": True})
 
 
-def words_batch(g: torch.Generator, B: int = 3, L: int = 5) -> tuple[torch.Tensor, torch.Tensor]:
+def word_inputs(seed: int, B: int = 3, N: int = 8, L: int = 5) -> tuple[torch.Tensor, ...]:
+    """(ids, valid, text, words, words_valid) for a word_attention model; rows have 5, 2 and 4 word pieces."""
+    g = torch.Generator().manual_seed(seed)
+    ids, text = torch.randint(0, K + 1, (B, N), generator=g), torch.randn(B, D, generator=g)
     words = torch.randn(B, L, D, generator=g)
-    valid = torch.arange(L)[None] < torch.tensor([[L], [2], [4]])[:B]
-    return words, valid
+    words_valid = torch.arange(L)[None] < torch.tensor([[L], [2], [4]])[:B]
+    return ids, torch.ones(B, N, dtype=torch.bool), text, words, words_valid
 
 
 def test_word_attention_starts_as_the_pooled_only_model(mask_model):
@@ -124,13 +127,7 @@ def test_word_attention_starts_as_the_pooled_only_model(mask_model):
     model = MaskTransformer(WORDS_CFG, K, D).eval()
     missing, unexpected = model.load_state_dict(mask_model.state_dict(), strict=False)
     assert not unexpected and all(k.startswith("backbone.word_") or k == "backbone.no_word" for k in missing)
-    g = torch.Generator().manual_seed(5)
-    ids, valid, text = (
-        torch.randint(0, K + 1, (3, 8), generator=g),
-        torch.ones(3, 8, dtype=torch.bool),
-        torch.randn(3, D),
-    )
-    words, words_valid = words_batch(g)
+    ids, valid, text, words, words_valid = word_inputs(5)
     torch.testing.assert_close(model(ids, text, valid, words, words_valid), mask_model(ids, text, valid))
     with pytest.raises(ValueError, match="needs the caption's word features"):
         model(ids, text, valid)
@@ -141,13 +138,8 @@ def test_open_gates_read_the_words_but_not_their_padding():
     model = MaskTransformer(WORDS_CFG, K, D).eval()
     with torch.no_grad():
         model.backbone.word_gates.fill_(1.0)
-    g = torch.Generator().manual_seed(6)
-    ids, valid, text = (
-        torch.randint(0, K + 1, (3, 8), generator=g),
-        torch.ones(3, 8, dtype=torch.bool),
-        torch.randn(3, D),
-    )
-    words, words_valid = words_batch(g)
+    ids, valid, text, words, words_valid = word_inputs(6)
+    g = torch.Generator().manual_seed(7)
     base = model(ids, text, valid, words, words_valid)
     other_pad = words.clone()
     other_pad[~words_valid] = torch.randn(int((~words_valid).sum()), D, generator=g)
