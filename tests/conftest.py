@@ -20,6 +20,8 @@ TINY_CLIPS = [
     "dataset-2_wave-left-hand_youthful_002.bvh",
     "dataset-2_raise-up-both-hands_elderly_001.bvh",
     "dataset-2_walk-turn-left_feminine_001.bvh",
+    # val (part 2, ids 5, 25, 45, ...)
+    "dataset-2_walk_normal_005.bvh",
     # test (part 2, ids that are multiples of 10)
     "dataset-2_walk_normal_010.bvh",
     "dataset-2_wave-right-hand_normal_010.bvh",
@@ -32,7 +34,7 @@ TINY_CLIPS = [
 
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory) -> Path:
-    """A built SkeleMotion dataset of TINY_CLIPS (train/test/test1 splits), as a folder."""
+    """A built SkeleMotion dataset of TINY_CLIPS (train/val/test/test1 splits), as a folder."""
     from omniskel.model.dataset.build import build_dataset
 
     out = tmp_path_factory.mktemp("skelemotion_tiny")

@@ -1,5 +1,6 @@
 """The SkeleMotion build from real mocap: standardisation, splits, randomised skeletons, captions."""
 
+import itertools
 import json
 import re
 
@@ -8,7 +9,7 @@ import pytest
 import torch
 import yaml
 
-from omniskel.model.dataset.build import build_dataset, split_of
+from omniskel.model.dataset.build import SPLITS, build_dataset, split_of
 from omniskel.model.dataset.captions import make_captions, mirror_label, vocabulary
 from omniskel.model.dataset.loader import SkeleMotion
 from omniskel.model.dataset.randomize import SkeletonDistribution, repose_numpy
@@ -21,19 +22,18 @@ from .conftest import CORPUS, DATA_CONFIG, ROOT, TINY_CLIPS
 
 def test_splits_follow_the_corpus_readme():
     assert split_of(2, 10) == "test" and split_of(2, 20) == "test"
-    assert split_of(2, 11) == "train" and split_of(2, 1) == "train"
+    assert split_of(2, 11) == "train" and split_of(2, 1) == "train" and split_of(2, 15) == "train"
+    assert split_of(2, 5) == "val" and split_of(2, 25) == "val"
     assert split_of(1, 10) == "test1" and split_of(1, 3) == "test1"
 
 
-def test_no_test_clip_reaches_train(tiny_dataset):
-    sources = {
-        split: {m["source"] for m in SkeleMotion(tiny_dataset, split).motions} for split in ("train", "test", "test1")
-    }
-    assert sources["train"] and sources["test"] and sources["test1"]
-    assert not sources["train"] & sources["test"]
-    assert not sources["train"] & sources["test1"]
+def test_no_clip_is_in_two_splits(tiny_dataset):
+    sources = {split: {m["source"] for m in SkeleMotion(tiny_dataset, split).motions} for split in SPLITS}
+    assert all(sources.values())
+    for a, b in itertools.combinations(SPLITS, 2):
+        assert not sources[a] & sources[b], (a, b)
     for name in sources["train"]:
-        assert name.startswith("dataset-2_") and int(name.rsplit("_", 1)[1][:3]) % 10 != 0
+        assert name.startswith("dataset-2_") and int(name.rsplit("_", 1)[1][:3]) % 10 not in (0, 5)
 
 
 def test_standardised_clips(tiny_dataset):

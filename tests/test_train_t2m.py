@@ -9,7 +9,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from omniskel.model.bundle import CONFIG_DIR, load_bundle
+from omniskel.model.bundle import CONFIG_DIR, BundleError, load_bundle
 from omniskel.model.dataset.captions import vocabulary
 from omniskel.model.features import Normalizer, skeleton_features
 from omniskel.model.pipeline import GenerationRequest, GenerationResult, Pipeline, SamplingOptions
@@ -160,11 +160,11 @@ def test_bundle_from_trained_parts_generates(tokens, tmp_path, capsys):
     assert pipe.sampling == SamplingOptions(guidance_mask=1.0)  # the rest stays at the paper's settings
     out = pipe.generate([GenerationRequest("a person walks", presets()["default"], None, 1)])
     assert isinstance(out[0], GenerationResult) and out[0].positions.shape[1:] == (22, 3)
-    with pytest.raises(ValueError, match="holds a 'res' checkpoint"):
+    with pytest.raises(BundleError, match="holds a 'res' checkpoint"):
         build_bundle(root / "vae", runs["res"], runs["res"], runs["length"], tmp_path / "bad")
     plain = build_bundle(*parts, tmp_path / "plain", name="omniskel-test")
     assert plain != model_id  # same weights, other default sampling: another id
-    with pytest.raises(ValueError, match="guidance_mask"):  # refused before anything is written
+    with pytest.raises(BundleError, match="guidance_mask"):  # refused before anything is written
         build_bundle(*parts, tmp_path / "bad_sampling", sampling={"guidance_mask": -1.0})
     assert not (tmp_path / "bad_sampling").exists()
     no_section = tmp_path / "no_section.yaml"
@@ -176,6 +176,11 @@ def test_bundle_from_trained_parts_generates(tokens, tmp_path, capsys):
     assert not (tmp_path / "nosec").exists()
     args.sampling, args.res = None, parts[1]  # a masked-transformer checkpoint given as the residual one
     assert run_bundle(args) == 2 and "holds a 'mask' checkpoint" in capsys.readouterr().err
+    args.res, args.vae = parts[2], parts[1]  # the masked transformer given as the SR-VAE
+    assert run_bundle(args) == 2 and "is not a readable SR-VAE checkpoint" in capsys.readouterr().err
+    args.vae, args.length = parts[0], tmp_path / "missing"
+    assert run_bundle(args) == 2 and "is not a readable length checkpoint" in capsys.readouterr().err
+    assert not (tmp_path / "nosec").exists()
 
 
 def test_float16_bundle_is_half_the_size_and_generates_nearly_the_same_motion(tokens, tmp_path):

@@ -2,7 +2,7 @@
 
 Per clip: BVH → canonical 22 joints (joint map) → 20 fps → windows of 2–9.8 s → floor/origin/facing →
 (+ mirrored copy) → the corpus rig plus K random skeletons, the motion re-posed on each → captions.
-Output per split (train/test/test1) under the output folder:
+Output per split (train/val/test/test1) under the output folder:
 
     positions.npy   (frames, 22, 3) float32, metres, 20 fps, all sequences end to end (memory-mappable)
     sequences.npz   per sequence: start, length, motion, skeleton
@@ -38,16 +38,20 @@ from .randomize import SkeletonDistribution, repose_numpy
 from .sources import load_joint_map
 from .standardize import align, mirror, resample, windows
 
-SPLITS = ("train", "test", "test1")
+SPLITS = ("train", "val", "test", "test1")
 CORPUS_CLIPS = 3076
 _NAME = re.compile(r"dataset-(?P<part>\d)_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<id>\d+)\.bvh$")
 
 
 def split_of(part: int, clip_id: int) -> str:
-    """The corpus README's splits: test = part 2 ids that are multiples of 10; test1 = all of part 1."""
+    """The corpus README's splits: test = part 2 ids that are multiples of 10; test1 = all of part 1.
+    val (part 2 ids 5, 25, 45, …: 5 % of train) is what training runs validate on, so `test` stays unseen
+    until the evaluation."""
     if part == 1:
         return "test1"
-    return "test" if clip_id % 10 == 0 else "train"
+    if clip_id % 10 == 0:
+        return "test"
+    return "val" if clip_id % 20 == 5 else "train"
 
 
 @dataclass

@@ -4,7 +4,7 @@ Each job reads a token directory (`omniskel train tokens`), draws random (sequen
 the captions paraphrased, `TextAugmentation`), embeds captions with the frozen text encoder (cached per
 caption, on disk next to the tokens) and trains one network with the shared harness (train/common.py: DDP
 under torchrun, warm-up schedule, exact resume, TensorBoard, safetensors checkpoints). Validation: loss and
-token (or length) accuracy on a fixed sample of the test split.
+token (or length) accuracy on a fixed sample of the `val` split (held out of `train`; `test` stays unseen).
 
 `build_bundle` puts a trained SR-VAE and the three trained networks into one model bundle.
 """
@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import yaml
 from safetensors.torch import load_file
 from torch import nn
 
@@ -231,14 +232,14 @@ def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_di
             raise ValueError(f"batch_size {cfg.batch_size} is not divisible by the {rt.world_size} ranks")
         local_batch = cfg.batch_size // rt.world_size
         data_rng = seed_everything(cfg.seed, rt.rank)
-        train_data, test_data = TokenData(tokens_dir, "train"), TokenData(tokens_dir, "test")
+        train_data, val_data = TokenData(tokens_dir, "train"), TokenData(tokens_dir, "val")
         augmentation = TextAugmentation.from_dict(config.text_augmentation)
         if augmentation.share > 0:
             train_data.add_paraphrases(augmentation)
         if kind != "length":
             train_data.crop = TokenCrop.from_dict(config.token_crop)
         words = kind == "mask" and config.mask.word_attention
-        encoder = _text_encoder(text_encoder, tokens_dir, train_data.all_captions() + test_data.all_captions(), words)
+        encoder = _text_encoder(text_encoder, tokens_dir, train_data.all_captions() + val_data.all_captions(), words)
         nets = dict(zip(KINDS, build_token_models(config, vae_config, encoder.dim)))
         model = nets[kind].to(rt.device)
         if init_from is not None:
@@ -262,7 +263,7 @@ def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_di
 
         def validate() -> None:
             if rt.is_main:
-                scores = evaluate(loss_fn, test_data, encoder, cfg.val_batches, local_batch, rt.device)
+                scores = evaluate(loss_fn, val_data, encoder, cfg.val_batches, local_batch, rt.device)
                 log.log(step, scores, "val")
                 log.write(f"step {step} val: " + ", ".join(f"{k} {v:.4g}" for k, v in scores.items()))
 
@@ -306,23 +307,39 @@ def _last_val(run_dir: Path) -> dict[str, Any]:
     return vals[-1] if vals else {}
 
 
+def _checkpoint_config(directory: Path, kind: str) -> dict[str, Any]:
+    """A token-model checkpoint's config.json, refused (BundleError) when unreadable or of another kind."""
+    try:
+        config = json.loads((directory / "config.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise BundleError(f"{directory} is not a readable {kind} checkpoint: {exc}") from exc
+    if not isinstance(config, dict) or config.get("kind") != kind:
+        found = config.get("kind") if isinstance(config, dict) else None
+        raise BundleError(f"{directory} holds a {found!r} checkpoint, not {kind!r}")
+    return config
+
+
 def build_bundle(vae_dir: str | Path, mask_dir: str | Path, res_dir: str | Path, length_dir: str | Path,
                  out: str | Path, name: str = "omniskel", notes: str = "",
                  weights_dtype: torch.dtype = torch.float32, sampling: dict[str, Any] | None = None) -> str:  # fmt: skip
     """One bundle from a trained SR-VAE and the three token-model checkpoints; returns the model id.
     sampling: the bundle's default SamplingOptions fields (validated here; the paper's settings when None)."""
     if sampling:
-        sampling_from_dict(sampling)
-    vae, normalizer = SRVAE.from_pretrained(vae_dir)
+        try:
+            sampling_from_dict(sampling)
+        except ValueError as exc:
+            raise BundleError(f"bad sampling defaults: {exc}") from exc
+    try:
+        vae, normalizer = SRVAE.from_pretrained(vae_dir)
+    except (OSError, ValueError, RuntimeError) as exc:  # missing files, a foreign config, mismatched weights
+        raise BundleError(f"{vae_dir} is not a readable SR-VAE checkpoint: {exc}") from exc
     dirs = {"mask": Path(mask_dir), "res": Path(res_dir), "length": Path(length_dir)}
-    configs = {k: json.loads((d / "config.json").read_text()) for k, d in dirs.items()}
+    configs = {k: _checkpoint_config(d, k) for k, d in dirs.items()}
     for kind, cfg in configs.items():
-        if cfg.get("kind") != kind:
-            raise ValueError(f"{dirs[kind]} holds a {cfg.get('kind')!r} checkpoint, not {kind!r}")
         if SRVAEConfig.from_dict(cfg["vae_config"]).tokenizer_fields() != vae.config.tokenizer_fields():
-            raise ValueError(f"{dirs[kind]} was trained on tokens of another SR-VAE than {vae_dir}")
+            raise BundleError(f"{dirs[kind]} was trained on tokens of another SR-VAE than {vae_dir}")
         if cfg["text_encoder"] != configs["mask"]["text_encoder"]:
-            raise ValueError("the three checkpoints use different text encoders")
+            raise BundleError("the three checkpoints use different text encoders")
     reference = configs["mask"]["text_encoder"]
     # each network keeps the t2m config it was trained with; the bundle records them as one config
     parts = {k: T2MConfig.from_dict(c["t2m"]) for k, c in configs.items()}
@@ -330,7 +347,10 @@ def build_bundle(vae_dir: str | Path, mask_dir: str | Path, res_dir: str | Path,
                        train=parts["mask"].train, length_train=parts["length"].length_train)  # fmt: skip
     mask, residual, length = build_token_models(config, vae.config, int(reference["dim"]))
     for kind, module in zip(("mask", "res", "length"), (mask, residual, length)):
-        module.load_state_dict(load_file(str(dirs[kind] / "model.safetensors")))
+        try:
+            module.load_state_dict(load_file(str(dirs[kind] / "model.safetensors")))
+        except (OSError, RuntimeError) as exc:
+            raise BundleError(f"{dirs[kind]}: weights that do not fit its config.json: {exc}") from exc
     runs = {}
     for kind, d in dirs.items():
         summary = d.parent / "summary.json"
@@ -433,13 +453,15 @@ def run_bundle(args: argparse.Namespace) -> int:
     try:
         sampling = None
         if args.sampling:
-            config = read_config(args.sampling)
-            if "sampling" not in config:
-                raise ValueError(f"--sampling {args.sampling}: no `sampling:` section")
-            sampling = config["sampling"]
+            try:
+                sampling = read_config(args.sampling)["sampling"]
+            except KeyError:
+                raise BundleError(f"--sampling {args.sampling}: no `sampling:` section") from None
+            except (ValueError, yaml.YAMLError) as exc:
+                raise BundleError(f"--sampling {args.sampling}: {exc}") from exc
         model_id = build_bundle(args.vae, args.mask, args.res, args.length, args.out, args.name, args.notes, dtype,
                                 sampling)  # fmt: skip
-    except (ValueError, FileNotFoundError, BundleError) as exc:
+    except BundleError as exc:
         print(f"omniskel bundle build: {exc}", file=sys.stderr)
         return 2
     print(model_id)

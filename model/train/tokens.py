@@ -54,7 +54,7 @@ def tokenize_split(
 
 
 def tokenize_dataset(
-    vae_dir: str | Path, data_dir: str | Path, out_dir: str | Path, splits: tuple[str, ...] = ("train", "test")
+    vae_dir: str | Path, data_dir: str | Path, out_dir: str | Path, splits: tuple[str, ...] = ("train", "val", "test")
 ) -> Path:
     """Tokenise `splits` of a built dataset with the SR-VAE at `vae_dir` (a checkpoint or a bundle's vae/)."""
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -88,7 +88,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vae", required=True, help="trained SR-VAE directory (a run's checkpoint/)")
     parser.add_argument("--data", required=True, help="built dataset directory (omniskel data build)")
     parser.add_argument("--out", required=True, help="token directory for `train mask|res|length`")
-    parser.add_argument("--splits", nargs="+", default=["train", "test"])
+    parser.add_argument("--splits", nargs="+", default=["train", "val", "test"])
 
 
 def run(args: argparse.Namespace) -> int:

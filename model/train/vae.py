@@ -4,10 +4,11 @@ Asymmetric training (paper §3.2, Table 1): every sample is one motion window on
 the dataset; the encoder reads (motion, S_in), the decoder must produce the motion of S_tgt. The
 `symmetric` ablation decodes to S_in instead. Features are computed per batch from positions.
 
-Validation on the `test` split, with a fixed sample so numbers are comparable across steps: feature L1,
-cross-skeleton MPJPE before and after MRO (global and root-aligned, mm), bone-length error before and after
-MRO (mm), codebook usage per RVQ layer, and base-layer token agreement between the two skeletons of the same
-motion against the agreement between different motions (the skeleton-invariance check of paper §4.1).
+Validation on the `val` split (held out of `train`, so `test` stays unseen until evaluation), with a fixed
+sample so numbers are comparable across steps: feature L1, cross-skeleton MPJPE before and after MRO (global
+and root-aligned, mm), bone-length error before and after MRO (mm), codebook usage per RVQ layer, and
+base-layer token agreement between the two skeletons of the same motion against the agreement between
+different motions (the skeleton-invariance check of paper §4.1).
 """
 
 from __future__ import annotations
@@ -195,7 +196,7 @@ def train_vae(config_path: str | Path, data_dir: str | Path, out_dir: str | Path
         local_batch = cfg.batch_size // rt.world_size
         data_rng = seed_everything(cfg.seed, rt.rank)
         train_ds = SkeleMotion(data_dir, "train")
-        test_ds = SkeleMotion(data_dir, "test") if rt.is_main else None
+        val_ds = SkeleMotion(data_dir, "val") if rt.is_main else None
         if resume or init_from is not None:
             normalizer = load_normalizer(checkpoint if resume else Path(init_from))
         else:
@@ -219,7 +220,7 @@ def train_vae(config_path: str | Path, data_dir: str | Path, out_dir: str | Path
         def validate() -> None:
             if rt.is_main:
                 with torch.random.fork_rng(devices=[rt.device] if rt.device.type == "cuda" else []):
-                    scores = evaluate(model, normalizer, test_ds, cfg.val_batches, local_batch, cfg.window, rt.device)
+                    scores = evaluate(model, normalizer, val_ds, cfg.val_batches, local_batch, cfg.window, rt.device)
                 log.log(step, scores, "val")
                 log.write(f"step {step} val: " + ", ".join(f"{k} {v:.4g}" for k, v in scores.items()))
             train_mode(model, frozen)
