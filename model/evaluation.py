@@ -807,7 +807,7 @@ def _common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
                         help="trained evaluator directory (default: the committed models/evaluator)")  # fmt: skip
     parser.add_argument("--data", default="data/skelemotion", help="built dataset directory")
-    parser.add_argument("--split", nargs="+", default=["test", "test1"], choices=["train", "test", "test1"])
+    parser.add_argument("--split", nargs="+", default=["test", "test1"], choices=["train", "val", "test", "test1"])
     parser.add_argument("--out", required=True, help="directory for eval_<kind>_<split>.{md,json}")
     parser.add_argument("--quick", action="store_true", help="reduced protocol (2 repeats, 2 batches)")
     parser.add_argument("--repeats", type=int, default=None, help="override the protocol's repeat count")
