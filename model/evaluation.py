@@ -43,6 +43,7 @@ import torch.nn.functional as F
 import yaml
 
 from .bundle import CONFIG_DIR
+from .dataset.build import SPLITS
 from .dataset.loader import PairBatch, SkeleMotion
 from .evaluator import DEFAULT_EVALUATOR, evaluator_features
 from .features import motion_features, positions_from_features, skeleton_features
@@ -807,7 +808,7 @@ def _common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
                         help="trained evaluator directory (default: the committed models/evaluator)")  # fmt: skip
     parser.add_argument("--data", default="data/skelemotion", help="built dataset directory")
-    parser.add_argument("--split", nargs="+", default=["test", "test1"], choices=["train", "val", "test", "test1"])
+    parser.add_argument("--split", nargs="+", default=["test", "test1"], choices=SPLITS)
     parser.add_argument("--out", required=True, help="directory for eval_<kind>_<split>.{md,json}")
     parser.add_argument("--quick", action="store_true", help="reduced protocol (2 repeats, 2 batches)")
     parser.add_argument("--repeats", type=int, default=None, help="override the protocol's repeat count")

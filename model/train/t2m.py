@@ -313,8 +313,8 @@ def _checkpoint_config(directory: Path, kind: str) -> dict[str, Any]:
         config = json.loads((directory / "config.json").read_text())
     except (OSError, ValueError) as exc:
         raise BundleError(f"{directory} is not a readable {kind} checkpoint: {exc}") from exc
-    if not isinstance(config, dict) or config.get("kind") != kind:
-        found = config.get("kind") if isinstance(config, dict) else None
+    found = config.get("kind") if isinstance(config, dict) else None
+    if found != kind:
         raise BundleError(f"{directory} holds a {found!r} checkpoint, not {kind!r}")
     return config
 
