@@ -14,13 +14,16 @@ paraphrase test.
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from safetensors.torch import load_file
 
+from .dataset.loader import SkeleMotion
 from .features import motion_parts
 from .kinematics import repose
 from .skeleton import presets
@@ -127,3 +130,60 @@ class Evaluator(nn.Module):
         content_ce = F.cross_entropy(self.content_head(motion_emb), content)
         style_ce = F.cross_entropy(self.style_head(motion_emb), style)
         return {"loss": contrastive + 0.5 * (content_ce + style_ce), "contrastive": contrastive, "content": content_ce}
+
+
+# ---- loading a trained evaluator and embedding with it (the tables, and the training job's report) ----
+
+
+def load_evaluator(directory: str | Path) -> tuple[Evaluator, dict]:
+    """A trained evaluator and its vocabulary ({"contents": [...], "styles": [...], "text_encoder": ref})."""
+    directory = Path(directory)
+    cfg = EvaluatorConfig(**json.loads((directory / "config.json").read_text()))
+    model = Evaluator(cfg)
+    model.load_state_dict(load_file(str(directory / "model.safetensors")))
+    return model.eval(), json.loads((directory / "vocab.json").read_text())
+
+
+@dataclass
+class MotionSet:
+    """Whole clips of one split on the canonical rig, as evaluator features, with labels and captions."""
+
+    features: list[torch.Tensor]  # each (T−1, 137)
+    captions: list[list[str]]
+    content: list[str]
+    style: list[str]
+
+    @staticmethod
+    def load(data_dir: str | Path, split: str) -> MotionSet:
+        ds = SkeleMotion(data_dir, split)
+        feats = []
+        for m in range(len(ds)):
+            positions, lengths = ds.sequence(int(ds.sequences_of[m][0]))  # the corpus rig
+            feats.append(
+                evaluator_features(torch.from_numpy(positions)[None], torch.from_numpy(lengths)[None])[0].float()
+            )
+        return MotionSet(
+            features=feats,
+            captions=[m["captions"] for m in ds.motions],
+            content=[m["content"] for m in ds.motions],
+            style=[m["style"] for m in ds.motions],
+        )
+
+
+def pad_batch(features: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, T_max, 137) zero-padded features and (B,) frame counts."""
+    frames = torch.tensor([len(f) for f in features])
+    out = torch.zeros(len(features), int(frames.max()), features[0].shape[-1])
+    for i, f in enumerate(features):
+        out[i, : len(f)] = f
+    return out, frames
+
+
+@torch.no_grad()
+def embed_motions(model: Evaluator, features: list[torch.Tensor], batch_size: int = 128) -> torch.Tensor:
+    """(N, embed) unit embeddings of evaluator features of any lengths, padded in batches of `batch_size`."""
+    out = []
+    for start in range(0, len(features), batch_size):
+        x, frames = pad_batch(features[start : start + batch_size])
+        out.append(model.encode_motion(x, frames))
+    return torch.cat(out)

@@ -1,4 +1,4 @@
-"""The evaluation suite (model/evaluation.py) on the tiny fixture: an untrained tiny bundle and a quickly trained
+"""The evaluation suite (model/eval/) on the tiny fixture: an untrained tiny bundle and a quickly trained
 tiny evaluator, with the reduced protocol. Numbers of untrained models mean nothing; what is checked is the
 plumbing (an oracle generator must reproduce the real-motion rows), the restorations (exact bone lengths) and
 the report (every row, label and bar)."""
@@ -10,9 +10,16 @@ import numpy as np
 import pytest
 import torch
 
-from omniskel.model import evaluation as ev
 from omniskel.model.bundle import make_random_bundle
 from omniskel.model.dataset.loader import SkeleMotion
+from omniskel.model.eval.clips import Clip, sample_clips
+from omniskel.model.eval.commands import add_vae_arguments, run_vae
+from omniskel.model.eval.judge import Judge
+from omniskel.model.eval.protocol import FULL, QUICK
+from omniskel.model.eval.report import text_control_markdown, write_report
+from omniskel.model.eval.style import StyleReader
+from omniskel.model.eval.text_control import PARAPHRASES, load_paraphrases, text_control
+from omniskel.model.eval.text_to_motion import eval_t2m
 from omniskel.model.text_encoder import HashTextEncoder
 from omniskel.model.train.evaluator import train_evaluator
 
@@ -35,18 +42,18 @@ def bundle_dir(tmp_path_factory):
 
 
 def test_protocol_fits_the_split():
-    full = ev.FULL.fitted(442)  # the real `test` split keeps MoMask's protocol
+    full = FULL.fitted(442)  # the real `test` split keeps MoMask's protocol
     assert (full.batch_size, full.max_batches, full.mm_batches, full.diversity_pairs) == (32, 13, 3, 300)
-    small = ev.FULL.fitted(3)
+    small = FULL.fitted(3)
     assert (small.batch_size, small.max_batches, small.diversity_pairs) == (3, 1, 3)
-    assert ev.QUICK.fitted(442).max_batches == 2
+    assert QUICK.fitted(442).max_batches == 2
 
 
 def test_clips_follow_the_momask_lengths(tiny_dataset):
     ds = SkeleMotion(tiny_dataset, "train")
-    protocol = ev.FULL.fitted(len(ds))
+    protocol = FULL.fitted(len(ds))
     for setting in ("canonical", "random"):
-        clips = [c for b in ev.sample_clips(ds, protocol, np.random.default_rng(1), setting, extra=1) for c in b]
+        clips = [c for b in sample_clips(ds, protocol, np.random.default_rng(1), setting, extra=1) for c in b]
         assert len({c.motion for c in clips}) == len(clips) == protocol.batch_size * protocol.max_batches
         for c in clips:
             total = ds.motion_frames(c.motion)
@@ -63,10 +70,10 @@ def test_oracle_generator_reproduces_the_real_rows(tiny_dataset, evaluator_dir):
     """A generator that returns the real clips must score exactly like the real reference rows."""
     ds = SkeleMotion(tiny_dataset, "test")
 
-    def oracle(jobs):
-        return [ds.sequence(j.clip.sequence)[0][j.clip.start : j.clip.start + j.frames] for j in jobs]
+    def oracle(requests):
+        return [ds.sequence(r.clip.sequence)[0][r.clip.start : r.clip.start + r.frames] for r in requests]
 
-    report = ev.eval_t2m(None, evaluator_dir, tiny_dataset, "test", quick=True, paraphrases=None, generator=oracle)
+    report = eval_t2m(None, evaluator_dir, tiny_dataset, "test", quick=True, paraphrases=None, generator=oracle)
     for setting, rows in report["settings"].items():
         (_, real), (_, gen) = rows.items()
         assert gen["fid"]["mean"] == pytest.approx(0.0, abs=1e-4), setting
@@ -82,44 +89,44 @@ def test_oracle_generator_reproduces_the_real_rows(tiny_dataset, evaluator_dir):
 def test_style_reader_names_the_nearest_labels_style(tiny_dataset, evaluator_dir):
     """A motion embedded at a label's prototype reads as that label's style; a split of one style has none."""
     ds = SkeleMotion(tiny_dataset, "train")
-    reader = ev.StyleReader(ev.Judge(evaluator_dir), ds)
+    reader = StyleReader(Judge(evaluator_dir), ds)
     assert reader.active and len({style for _, style in reader.labels}) >= 2
     own = {
         label: next(m for m, x in enumerate(ds.motions) if (x["content"], x["style"]) == label)
         for label in reader.labels
     }
-    clips = [ev.Clip(own[label], 0, 0, 0, 4, "") for label in reader.labels]
+    clips = [Clip(own[label], 0, 0, 0, 4, "") for label in reader.labels]
     assert reader.score(reader.prototypes * 3.0, clips) == {"style_accuracy": 1.0}  # scale does not matter
     shifted = clips[1:] + clips[:1]  # each embedding now stands for the next label's motion
     expected = np.mean([a[1] == b[1] for a, b in zip(reader.labels, reader.labels[1:] + reader.labels[:1])])
     assert reader.score(reader.prototypes, shifted)["style_accuracy"] == pytest.approx(expected) and expected < 1
     for motion in ds.motions:
         motion["style"] = "normal"
-    assert ev.StyleReader(ev.Judge(evaluator_dir), ds).score(reader.prototypes, clips) == {}
+    assert StyleReader(Judge(evaluator_dir), ds).score(reader.prototypes, clips) == {}
 
 
 def test_text_control_names_what_each_prompt_was_taken_for(tiny_dataset, evaluator_dir):
     """A generator that answers every prompt with one real clip: every prompt is classified as that clip's
     label on every skeleton and seed, so exactly the prompts of that action are right."""
     ds = SkeleMotion(tiny_dataset, "train")
-    judge = ev.Judge(evaluator_dir)
+    judge = Judge(evaluator_dir)
     clip = ds.sequence(0)[0][:60]
     label = judge.classify([(torch.as_tensor(clip), torch.as_tensor(ds.sequence(0)[1]))])[0]
-    actions, skeletons = ev.load_paraphrases(ev.PARAPHRASES)
-    report = ev.text_control(lambda jobs: [clip] * len(jobs), judge, actions, skeletons, seeds=2)
+    actions, skeletons = load_paraphrases(PARAPHRASES)
+    report = text_control(lambda requests: [clip] * len(requests), judge, actions, skeletons, seeds=2)
     known = [a for a in actions if a in judge.contents]
     assert [r["prompt"] for r in report["per_prompt"]] == [p for a in known for p in actions[a]]
     for row in report["per_prompt"]:
         assert row["classified_as"] == {label: 2 * len(skeletons)}
         assert row["accuracy"] == float(row["action"] == label)
-    text = "\n".join(ev.text_control_markdown(report, "as served"))
+    text = "\n".join(text_control_markdown(report, "as served"))
     missed = [r for r in report["per_prompt"] if r["action"] != label]
     assert missed and all(f"| {r['prompt']} | {r['action']} | 0.00 | {label} {2 * len(skeletons)} |" in text
                           for r in missed)  # fmt: skip
 
 
 def test_eval_t2m_quick_on_a_random_bundle(tiny_dataset, evaluator_dir, bundle_dir, tmp_path):
-    report = ev.eval_t2m(bundle_dir, evaluator_dir, tiny_dataset, "test", quick=True)
+    report = eval_t2m(bundle_dir, evaluator_dir, tiny_dataset, "test", quick=True)
     assert report["evaluator"]["label"] == "project evaluator" and report["protocol"]["repeats"] == 2
     for rows in report["settings"].values():
         assert len(rows) == 2
@@ -140,7 +147,7 @@ def test_eval_t2m_quick_on_a_random_bundle(tiny_dataset, evaluator_dir, bundle_d
     fixed = report["text_control_fixed_duration"]
     assert tc["duration_s"] == "length estimator" and fixed["duration_s"] == fixed["mean_duration_s"] == 4.0
     assert set(fixed["per_skeleton"]) == set(tc["per_skeleton"])
-    json_path, md_path = ev.write_report(report, tmp_path)
+    json_path, md_path = write_report(report, tmp_path)
     assert json.loads(json_path.read_text())["kind"] == "t2m"
     text = md_path.read_text()
     assert "project evaluator" in text and "## Random skeletons" in text and text.count("\n| asymmetric | ") == 2
@@ -150,13 +157,13 @@ def test_eval_t2m_quick_on_a_random_bundle(tiny_dataset, evaluator_dir, bundle_d
 
 def test_eval_vae_cli_quick(tiny_dataset, evaluator_dir, bundle_dir, tmp_path):
     parser = argparse.ArgumentParser()
-    ev.add_vae_arguments(parser)
+    add_vae_arguments(parser)
     args = parser.parse_args(
         ["--checkpoint", str(bundle_dir), "--ablation", f"copy={bundle_dir / 'vae'}", "--evaluator",
          str(evaluator_dir), "--data", str(tiny_dataset), "--split", "test", "test1", "--out", str(tmp_path),
          "--quick"]
     )  # fmt: skip
-    assert ev.run_vae(args) == 0
+    assert run_vae(args) == 0
     for split in ("test", "test1"):
         report = json.loads((tmp_path / f"eval_vae_{split}.json").read_text())
         for rows in report["settings"].values():
@@ -179,5 +186,5 @@ def test_eval_vae_cli_quick(tiny_dataset, evaluator_dir, bundle_dir, tmp_path):
         assert all(b["pass"] for b in report["bars"])  # MRO's bones are exact
         assert "| SR-VAE, rotation-based restoration |" in (tmp_path / f"eval_vae_{split}.md").read_text()
     with pytest.raises(SystemExit, match="NAME=DIR"):
-        ev.run_vae(parser.parse_args([*map(str, ["--checkpoint", bundle_dir, "--ablation", "bad", "--evaluator",
+        run_vae(parser.parse_args([*map(str, ["--checkpoint", bundle_dir, "--ablation", "bad", "--evaluator",
                                                   evaluator_dir, "--out", tmp_path])]))  # fmt: skip

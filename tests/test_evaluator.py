@@ -6,9 +6,9 @@ import numpy as np
 import torch
 
 from omniskel.model.dataset.loader import SkeleMotion
-from omniskel.model.evaluator import EVAL_FEATURE_DIM, Evaluator, EvaluatorConfig, evaluator_features
+from omniskel.model.evaluator import EVAL_FEATURE_DIM, Evaluator, EvaluatorConfig, evaluator_features, load_evaluator
 from omniskel.model.text_encoder import HashTextEncoder
-from omniskel.model.train.evaluator import load_evaluator, train_evaluator
+from omniskel.model.train.evaluator import train_evaluator
 
 from .conftest import ROOT
 
@@ -61,7 +61,7 @@ def test_train_and_load(tiny_dataset, tmp_path):
 def test_the_committed_evaluator_recognises_real_motions_on_any_skeleton(tiny_dataset):
     """models/evaluator, which every table is measured with: its action head names the action of every real
     fixture clip on each of its skeletons, and the fixture caption closest to each clip describes its action."""
-    from omniskel.model.evaluation import Judge
+    from omniskel.model.eval.judge import Judge
     from omniskel.model.evaluator import DEFAULT_EVALUATOR
 
     judge = Judge(DEFAULT_EVALUATOR)

@@ -7,74 +7,19 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 from ..config import read_config
-from ..dataset.loader import SkeleMotion
-from ..evaluator import Evaluator, EvaluatorConfig, evaluator_features
+from ..evaluator import Evaluator, EvaluatorConfig, MotionSet, embed_motions, pad_batch
 from ..metrics import r_precision
 from ..text_encoder import CachedTextEncoder, TextEncoder, build_text_encoder
 from .common import RunLogger, TrainConfig, init_runtime, make_optimizer, make_scheduler, seed_everything
 
 EVALUATOR_DIR = "evaluator"
-
-
-@dataclass
-class MotionSet:
-    """Whole clips of one split on the canonical rig, as evaluator features, with labels and captions."""
-
-    features: list[torch.Tensor]  # each (T−1, 137)
-    captions: list[list[str]]
-    content: list[str]
-    style: list[str]
-
-    @staticmethod
-    def load(data_dir: str | Path, split: str) -> MotionSet:
-        ds = SkeleMotion(data_dir, split)
-        feats = []
-        for m in range(len(ds)):
-            positions, lengths = ds.sequence(int(ds.sequences_of[m][0]))  # the corpus rig
-            feats.append(
-                evaluator_features(torch.from_numpy(positions)[None], torch.from_numpy(lengths)[None])[0].float()
-            )
-        return MotionSet(
-            features=feats,
-            captions=[m["captions"] for m in ds.motions],
-            content=[m["content"] for m in ds.motions],
-            style=[m["style"] for m in ds.motions],
-        )
-
-
-def pad_batch(features: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B, T_max, 137) zero-padded features and (B,) frame counts."""
-    frames = torch.tensor([len(f) for f in features])
-    out = torch.zeros(len(features), int(frames.max()), features[0].shape[-1])
-    for i, f in enumerate(features):
-        out[i, : len(f)] = f
-    return out, frames
-
-
-def load_evaluator(directory: str | Path) -> tuple[Evaluator, dict]:
-    """A trained evaluator and its vocabulary ({"contents": [...], "styles": [...], "text_encoder": ref})."""
-    directory = Path(directory)
-    cfg = EvaluatorConfig(**json.loads((directory / "config.json").read_text()))
-    model = Evaluator(cfg)
-    model.load_state_dict(load_file(str(directory / "model.safetensors")))
-    return model.eval(), json.loads((directory / "vocab.json").read_text())
-
-
-@torch.no_grad()
-def embed_motions(model: Evaluator, features: list[torch.Tensor], batch_size: int = 128) -> torch.Tensor:
-    out = []
-    for start in range(0, len(features), batch_size):
-        x, frames = pad_batch(features[start : start + batch_size])
-        out.append(model.encode_motion(x, frames))
-    return torch.cat(out)
 
 
 @torch.no_grad()

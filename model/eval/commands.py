@@ -1,0 +1,113 @@
+"""`omniskel eval t2m` and `omniskel eval vae` (wired in omniskel/cli.py): arguments, then one report per split."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from typing import Any
+
+import torch
+
+from ..bundle import DEFAULT_BUNDLE
+from ..dataset.build import SPLITS
+from ..evaluator import DEFAULT_EVALUATOR
+from ..mro import SERVED_ROTATION_WEIGHT
+from .protocol import FULL, QUICK, Protocol
+from .reconstruction import eval_vae
+from .report import render_markdown, write_report
+from .text_control import PARAPHRASES
+from .text_to_motion import eval_t2m
+
+NEEDS_DATASET = (
+    "Needs a built dataset: `omniskel data build --out data/skelemotion` (about 45 s), then --data points at it."
+)
+
+
+def _common_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
+                        help="trained evaluator directory (the committed models/evaluator measures every table)")  # fmt: skip
+    parser.add_argument("--data", default="data/skelemotion", help="built dataset directory (`omniskel data build`)")
+    parser.add_argument("--split", nargs="+", default=["test", "test1"], choices=SPLITS,
+                        help="splits to evaluate, one report each")  # fmt: skip
+    parser.add_argument("--out", required=True, help="directory for eval_<kind>_<split>.{md,json}")
+    parser.add_argument("--quick", action="store_true", help="reduced protocol (2 repeats, 2 batches)")
+    parser.add_argument("--repeats", type=int, default=None, help="override the protocol's repeat count")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of every random choice (repeat r samples its clips with [seed, r])"
+    )
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads (default: torch's)")
+    parser.add_argument("--paraphrases", default=str(PARAPHRASES),
+                        help="prompts and skeletons: the text-control check of t2m, the token check of vae")  # fmt: skip
+    parser.add_argument("--rotation-weight", type=float, default=None,
+                        help="share of rotation-based bone directions on every bone (default: the served "
+                             "mro.SERVED_ROTATION_WEIGHT, 1 on the torso and girdle bones)")  # fmt: skip
+
+
+def add_t2m_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Table 2 analogue: text-to-motion from the split's captions on the canonical rig and on the split's own "
+        f"skeletons, then the text-control check. {NEEDS_DATASET} Generates with a model bundle (--bundle)."
+    )
+    parser.add_argument("--bundle", default=str(DEFAULT_BUNDLE), help="model bundle directory")
+    _common_arguments(parser)
+    parser.add_argument("--mm-samples", type=int, default=None, help="override generations per multimodality text")
+    parser.add_argument("--no-foot-pinning", action="store_true", help="generate without the served foot pinning")
+
+
+def add_vae_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        "Table 1 analogue: SR-VAE cross-skeleton reconstruction, its restorations and the token invariance "
+        f"check. {NEEDS_DATASET} Reconstructs with an SR-VAE checkpoint or a bundle's vae/ (--checkpoint, e.g. "
+        "models/default)."
+    )
+    parser.add_argument("--checkpoint", required=True, help="SR-VAE directory or a bundle (its vae/ is used)")
+    parser.add_argument("--ablation", action="append", default=[], metavar="NAME=DIR",
+                        help="an ablation checkpoint to add as rows; repeatable")  # fmt: skip
+    _common_arguments(parser)
+
+
+def _rotation_weight(args: argparse.Namespace) -> float | torch.Tensor:
+    return SERVED_ROTATION_WEIGHT if args.rotation_weight is None else args.rotation_weight
+
+
+def _protocol(args: argparse.Namespace) -> Protocol:
+    protocol = QUICK if args.quick else FULL
+    if args.repeats:
+        protocol = replace(protocol, repeats=args.repeats)
+    if getattr(args, "mm_samples", None):
+        protocol = replace(protocol, mm_samples=args.mm_samples, mm_pairs=min(protocol.mm_pairs, args.mm_samples))
+    return protocol
+
+
+def _finish(report: dict[str, Any], out: str) -> None:
+    json_path, md_path = write_report(report, out)
+    print(render_markdown(report))
+    print(f"wrote {json_path} and {md_path}")
+
+
+def run_t2m(args: argparse.Namespace) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    for i, split in enumerate(args.split):
+        report = eval_t2m(args.bundle, args.evaluator, args.data, split, protocol=_protocol(args),
+                          paraphrases=args.paraphrases if i == 0 else None, seed=args.seed, threads=args.threads,
+                          foot_pinning=not args.no_foot_pinning, rotation_weight=_rotation_weight(args))  # fmt: skip
+        _finish(report, args.out)
+    return 0
+
+
+def run_vae(args: argparse.Namespace) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    ablations = {}
+    for item in args.ablation:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise SystemExit(f"--ablation: expected NAME=DIR, got {item!r}")
+        ablations[name] = path
+    for split in args.split:
+        report = eval_vae(args.checkpoint, args.evaluator, args.data, split, protocol=_protocol(args),
+                          ablations=ablations, paraphrases=args.paraphrases, seed=args.seed,
+                          rotation_weight=_rotation_weight(args))  # fmt: skip
+        _finish(report, args.out)
+    return 0

@@ -1,0 +1,142 @@
+"""The report as files: <out>/eval_<kind>_<split>.json and a markdown rendering of it (one table per skeleton
+setting, then the checks and the quality bars)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ..skeleton import JOINT_NAMES
+from .judge import LABEL
+
+LABEL_NOTE = (
+    "Distribution metrics (FID, R-precision, matching score, diversity, multimodality) use the project "
+    "evaluator (model/evaluator.py, trained on this corpus): comparable within this project, not with "
+    "HumanML3D papers."
+)
+VAE_NOTE = (
+    "The evaluator re-poses every motion onto the canonical rig keeping each bone's direction, so it does not "
+    "see bone-length errors: MRO (which keeps the directions and the root) shares the position-based row's FID "
+    "and R-precision, as in the paper's Table 1."
+)
+VAE_COLUMNS = [("fid", "FID↓", 3), ("top1", "Top 1↑", 3), ("top2", "Top 2↑", 3), ("top3", "Top 3↑", 3),
+               ("style_accuracy", "Style↑", 3), ("mpjpe_mm", "MPJPE (mm)↓", 1),
+               ("skeleton_error_mm", "Skeleton error (mm)↓", 4), ("jitter_error", "Jitter error (m/s³)↓", 2),
+               ("skating_ratio", "Skating ratio↓", 3)]  # fmt: skip
+T2M_COLUMNS = [("fid", "FID↓", 3), ("top1", "Top 1↑", 3), ("top2", "Top 2↑", 3), ("top3", "Top 3↑", 3),
+               ("matching", "Matching↓", 3), ("style_accuracy", "Style↑", 3), ("diversity", "Diversity→", 3),
+               ("multimodality", "MModality↑", 3), ("skeleton_error_mm", "Skeleton error (mm)↓", 4),
+               ("jitter", "Jitter (m/s³)", 2), ("skating_ratio", "Skating ratio↓", 3)]  # fmt: skip
+SETTING_TITLES = {
+    "canonical": "Canonical default skeleton",
+    "random": "Random skeletons (the split's skeleton table)",
+}
+
+
+def _cell(value: dict[str, float] | None, digits: int) -> str:
+    if value is None or not math.isfinite(value["mean"]):
+        return "—"
+    return f"{value['mean']:.{digits}f} ± {value['ci95']:.{digits}f}"
+
+
+def render_markdown(report: dict[str, Any]) -> str:
+    """The report as markdown tables (one per skeleton setting), then the checks and the quality bars."""
+    columns = VAE_COLUMNS if report["kind"] == "vae" else T2M_COLUMNS
+    title = "SR-VAE cross-skeleton reconstruction (Table 1 analogue)" if report["kind"] == "vae" else (
+        "Text-to-motion generation (Table 2 analogue)")  # fmt: skip
+    p = report["protocol"]
+    lines = [
+        f"# {title}: split `{report['split']}`, {LABEL}",
+        "",
+        LABEL_NOTE + (" " + VAE_NOTE if report["kind"] == "vae" else ""),
+        "",
+        f"Protocol on {report['motions']} motions: {p['repeats']} repeats × {p['max_batches']} batches of {p['batch_size']}, mean ± 1.96σ/√n; "
+        f"diversity over {p['diversity_pairs']} pairs"
+        + (
+            f"; multimodality {p['mm_samples']} generations × {p['mm_batches']} batches, {p['mm_pairs']} pairs"
+            if report["kind"] == "t2m"
+            else ""
+        )
+        + f". Evaluator's own test R-precision: {json.dumps(report['evaluator']['own_quality'].get('test', {}))}.",
+    ]
+    if "rotation_weight" in report:
+        weight = report["rotation_weight"]
+        share = ", ".join(f"{b} {w:g}" for b, w in weight.items()) if isinstance(weight, dict) else f"{weight:g}"
+        lines.append(f"Served restoration (`mro.restore`): share of rotation-based bone directions: {share or 'none'}"
+                     " (other bones: MRO).")  # fmt: skip
+    for setting, rows in report["settings"].items():
+        lines += ["", f"## {SETTING_TITLES[setting]}", ""]
+        lines.append("| Method | " + " | ".join(h for _, h, _ in columns) + " |")
+        lines.append("|---|" + "---|" * len(columns))
+        for name, row in rows.items():
+            lines.append(f"| {name} | " + " | ".join(_cell(row.get(k), d) for k, _, d in columns) + " |")
+    if "token_invariance" in report:
+        t = report["token_invariance"]
+        lines += ["", "## Token invariance (paper §4.1)", "",
+                  f"Base-layer tokens of {t['motions']} motions re-posed on {', '.join(t['skeletons'])}: "
+                  f"same motion agree {t['same_motion_agreement']:.3f}, different motions {t['other_motion_agreement']:.3f} "
+                  f"(chance {t['chance']:.4f})."]  # fmt: skip
+    for key, title in (("text_control", "durations from the length estimator, as served"),
+                       ("text_control_fixed_duration", "every prompt at a fixed length")):  # fmt: skip
+        if key in report:
+            lines += text_control_markdown(report[key], title)
+    lines += ["", "## Quality bars (issue 7)", "", "| Bar | Value | Threshold | Pass |", "|---|---|---|---|"]
+    lines += [f"| {b['bar']} | {b['value']:.4g} {b['unit']} | {b['threshold']:.4g} | {'yes' if b['pass'] else 'NO'} |"
+              for b in report["bars"]]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def text_control_markdown(tc: dict[str, Any], title: str) -> list[str]:
+    """Lines of one text-control section: accuracy per skeleton and per action, then the missed prompts."""
+    duration = tc["duration_s"] if isinstance(tc["duration_s"], str) else f"{tc['duration_s']} s"
+    lines = ["", f"## Text control: paraphrased prompts, {title} (content head of the project evaluator)", "",
+             f"{tc['prompts']} prompts × {tc['generations_per_prompt_and_skeleton']} seed(s), duration: "
+             f"{duration} (mean {tc['mean_duration_s']:.1f} s); "
+             f"same action on all skeletons: {tc['same_action_on_all_skeletons']:.3f}"
+             + (f"; skipped (unknown to the evaluator): {', '.join(tc['skipped_unknown_actions'])}"
+                if tc["skipped_unknown_actions"] else ""), "",
+             "| Skeleton | Accuracy | Skeleton error (mm) |", "|---|---|---|"]  # fmt: skip
+    lines += [f"| {n} | {r['accuracy']:.3f} | {r['skeleton_error_mm']:.4f} |" for n, r in tc["per_skeleton"].items()]
+    names = list(tc["per_action"])
+    lines += [
+        "",
+        "Accuracy per action:",
+        "",
+        "| Action | " + " | ".join(names) + " |",
+        "|---" * (len(names) + 1) + "|",
+    ]
+    lines += [f"| {a} | " + " | ".join(f"{tc['per_action'][n][a]:.2f}" for n in names) + " |"
+              for a in tc["per_action"][names[0]]]  # fmt: skip
+    missed = sorted((r for r in tc["per_prompt"] if r["accuracy"] < 1), key=lambda r: r["accuracy"])
+    if missed:
+        lines += ["", "Prompts not always recognised (all skeletons and seeds; what the evaluator took them for):",
+                  "", "| Prompt | Action | Accuracy | Classified as |", "|---|---|---|---|"]  # fmt: skip
+        lines += [
+            f"| {r['prompt']} | {r['action']} | {r['accuracy']:.2f} | "
+            + ", ".join(f"{label} {n}" for label, n in r["classified_as"].items())
+            + " |"
+            for r in missed
+        ]
+    return lines
+
+
+def write_report(report: dict[str, Any], out_dir: str | Path) -> tuple[Path, Path]:
+    """<out>/eval_<kind>_<split>.{json,md}."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stem = out_dir / f"eval_{report['kind']}_{report['split']}"
+    stem.with_suffix(".json").write_text(json.dumps(report, indent=2) + "\n")
+    stem.with_suffix(".md").write_text(render_markdown(report))
+    return stem.with_suffix(".json"), stem.with_suffix(".md")
+
+
+def describe_rotation_weight(weight: float | torch.Tensor) -> float | dict[str, float]:
+    """JSON form of a `restore` rotation weight: a number, or {bone: weight} for the bones above 0."""
+    weight = torch.as_tensor(weight, dtype=torch.float64)
+    if weight.dim() == 0:
+        return float(weight)
+    return {name: float(w) for name, w in zip(JOINT_NAMES, weight.tolist()) if w > 0}
