@@ -17,6 +17,7 @@ from omniskel.model.eval.commands import add_vae_arguments, run_vae
 from omniskel.model.eval.judge import Judge
 from omniskel.model.eval.protocol import FULL, QUICK
 from omniskel.model.eval.report import text_control_markdown, write_report
+from omniskel.model.eval.rows import RESTORATIONS
 from omniskel.model.eval.style import StyleReader
 from omniskel.model.eval.text_control import PARAPHRASES, load_paraphrases, text_control
 from omniskel.model.eval.text_to_motion import eval_t2m
@@ -26,6 +27,9 @@ from omniskel.model.train.evaluator import train_evaluator
 from .conftest import ROOT
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+# the leading keys of every metric row, in the order of the reports the model card's tables come from
+ALIGNMENT = ["fid", "top1", "top2", "top3", "matching", "style_accuracy"]
 
 
 @pytest.fixture(scope="module")
@@ -133,7 +137,9 @@ def test_eval_t2m_quick_on_a_random_bundle(tiny_dataset, evaluator_dir, bundle_d
         for row in rows.values():
             assert 0 <= row["top1"]["mean"] <= row["top2"]["mean"] <= row["top3"]["mean"] <= 1
             assert all(np.isfinite(v["mean"]) and v["ci95"] >= 0 for v in row.values())
-        gen = list(rows.values())[1]
+        real, gen = rows.values()
+        assert list(real) == [*ALIGNMENT, "diversity", "skeleton_error_mm", "jitter", "skating_ratio"]
+        assert list(gen) == [*ALIGNMENT, "diversity", "multimodality", "skeleton_error_mm", "jitter", "skating_ratio"]
         assert gen["skeleton_error_mm"]["mean"] < 1e-3  # MRO: exact bones on every generated skeleton
         assert gen["multimodality"]["mean"] > 0  # different seeds give different motions
     tc = report["text_control"]
@@ -167,7 +173,11 @@ def test_eval_vae_cli_quick(tiny_dataset, evaluator_dir, bundle_dir, tmp_path):
     for split in ("test", "test1"):
         report = json.loads((tmp_path / f"eval_vae_{split}.json").read_text())
         for rows in report["settings"].values():
-            assert f"real {split} (reference)" in rows
+            assert list(rows[f"real {split} (reference)"]) == [*ALIGNMENT, "skeleton_error_mm", "skating_ratio"]
+            for restoration in RESTORATIONS:
+                assert list(rows[f"SR-VAE, {restoration}"]) == [
+                    *ALIGNMENT, "mpjpe_mm", "skeleton_error_mm", "jitter_error", "skating_ratio"
+                ], restoration  # fmt: skip
             mro, rot, pos = (
                 rows[f"SR-VAE, {r}"] for r in ("MRO", "rotation-based restoration", "position-based (no MRO)")
             )
