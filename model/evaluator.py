@@ -10,6 +10,9 @@ contacts: 137 per frame) → two strided convolutions (×4 shorter) → bidirect
 frames (padding never reaches them) → 256-d unit vector. Text side: the frozen sentence embedding of the
 caption → MLP → 256-d unit vector. Extra heads classify the motion's action (content) and style, for the
 paraphrase test.
+
+Below the network: loading a trained evaluator and embedding motions with it, which the tables (model/eval/)
+and the training job's report (model/train/evaluator.py) share.
 """
 
 from __future__ import annotations

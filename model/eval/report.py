@@ -1,5 +1,6 @@
 """The report as files: <out>/eval_<kind>_<split>.json and a markdown rendering of it (one table per skeleton
-setting, then the checks and the quality bars)."""
+setting, then the checks and the quality bars); and the JSON form of the served restoration's rotation weight,
+which both reports record."""
 
 from __future__ import annotations
 
