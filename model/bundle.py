@@ -30,6 +30,8 @@ from .config import read_config
 from .features import MOTION_DIM, Normalizer
 from .length_estimator import LengthEstimator
 from .mask_transformer import MaskTransformer
+from .paths import CONFIG_DIR, NO_BUNDLE_HINT
+from .paths import DEFAULT_BUNDLE as DEFAULT_BUNDLE  # re-exported: its users import it from here
 from .residual_transformer import ResidualTransformer
 from .skeleton import NUM_JOINTS
 from .sr_vae import SRVAE, SRVAEConfig, weights_state
@@ -37,8 +39,6 @@ from .text_encoder import TextEncoder, build_text_encoder
 from .token_transformer import TokenTransformerConfig
 
 FORMAT = "omniskel-bundle/1"
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
-DEFAULT_BUNDLE = Path(__file__).resolve().parents[1] / "models" / "default"  # the bundled default model
 SIZES = ("tiny", "small", "paper")
 WEIGHT_FILES = ("mask_transformer", "residual_transformer", "length_estimator")
 
@@ -195,6 +195,8 @@ def load_bundle(
     """Load every network of a bundle in eval mode on `device`. `text_encoder` overrides the bundle's
     reference (it must have the same width)."""
     path = Path(path)
+    if not path.is_dir():
+        raise BundleError(f"no model bundle at {path}; {NO_BUNDLE_HINT}")
     manifest_file = path / "bundle.json"
     if not manifest_file.is_file():
         raise BundleError(f"{path} is not a model bundle (no bundle.json)")

@@ -15,7 +15,6 @@ paraphrase test.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import torch
 import torch.nn as nn
@@ -23,10 +22,9 @@ import torch.nn.functional as F
 
 from .features import motion_parts
 from .kinematics import repose
+from .paths import DEFAULT_EVALUATOR as DEFAULT_EVALUATOR  # re-exported: its users import it from here
 from .skeleton import presets
 
-# The committed project evaluator (models/evaluator/MODEL_CARD.md): every table in the project is measured with it.
-DEFAULT_EVALUATOR = Path(__file__).resolve().parents[1] / "models" / "evaluator"
 EVAL_FEATURE_DIM = 4 + 21 * 3 + 22 * 3 + 4  # root, RIC (joints 1..21), velocities, contacts
 
 

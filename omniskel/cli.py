@@ -28,7 +28,7 @@ COMMANDS: list[tuple[tuple[str, ...], str, str, str, str]] = [
     (("eval", "vae"), "Table 1 analogue: SR-VAE cross-skeleton reconstruction", "omniskel.model.evaluation", "add_vae_arguments", "run_vae"),
     (("eval", "t2m"), "Table 2 analogue: text-to-motion on canonical and random skeletons", "omniskel.model.evaluation", "add_t2m_arguments", "run_t2m"),
     (("bench", "mro"), "Motion Restoration Optimizer timing", "omniskel.cli", "_bench_mro_args", "_bench_mro"),
-    (("bench", "pipeline"), "per-stage generation timing and throughput", "omniskel.model.bench_pipeline", "add_arguments", "run"),
+    (("bench", "pipeline"), "per-stage generation timing and throughput", "omniskel.bench.pipeline", "add_arguments", "run"),
     (("bench", "export"), "file writing time per format", "omniskel.cli", "_bench_export_args", "_bench_export"),
     (("bench", "serve"), "load generator against the service", "omniskel.cli", "_bench_serve_args", "_bench_serve"),
 ]  # fmt: skip
@@ -100,7 +100,7 @@ def _bench_mro_args(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_mro(args: argparse.Namespace) -> int:
-    from omniskel.model.bench_mro import run_mro_benchmark
+    from omniskel.bench.mro import run_mro_benchmark
 
     return _print(run_mro_benchmark(batch=args.batch, frames=args.frames, repeats=args.repeats, threads=args.threads))
 
@@ -110,7 +110,7 @@ def _bench_export_args(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_export(args: argparse.Namespace) -> int:
-    from omniskel.model.export.bench import run_export_benchmark
+    from omniskel.bench.export import run_export_benchmark
 
     return _print(run_export_benchmark(repeats=args.repeats))
 
@@ -126,7 +126,7 @@ def _bench_serve_args(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_serve(args: argparse.Namespace) -> int:
-    from omniskel.service.bench import format_report, run_serve_benchmark
+    from omniskel.bench.serve import format_report, run_serve_benchmark
 
     levels = tuple(int(n) for n in args.levels.split(","))
     result = run_serve_benchmark(

@@ -15,7 +15,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-PROTO_ROOT = Path(__file__).resolve().parents[1] / "proto"
+from omniskel.model.paths import PROTO_DIR
+
 PROTO = "omniskel/v1/motion.proto"
 OUT_DIR = Path(__file__).resolve().parent / "grpc_gen"
 GENERATED = ("motion_pb2.py", "motion_pb2.pyi", "motion_pb2_grpc.py")
@@ -28,14 +29,14 @@ def render_stubs() -> dict[str, str]:
     with tempfile.TemporaryDirectory() as tmp:
         args = [
             "protoc",
-            f"-I{PROTO_ROOT}",
+            f"-I{PROTO_DIR}",
             f"--python_out={tmp}",
             f"--pyi_out={tmp}",
             f"--grpc_python_out={tmp}",
             PROTO,
         ]
         if protoc.main(args) != 0:
-            raise RuntimeError(f"protoc failed on {PROTO_ROOT / PROTO}")
+            raise RuntimeError(f"protoc failed on {PROTO_DIR / PROTO}")
         out = Path(tmp) / "omniskel" / "v1"
         stubs = {name: (out / name).read_text() for name in GENERATED}
     stubs["motion_pb2_grpc.py"] = stubs["motion_pb2_grpc.py"].replace(

@@ -13,10 +13,9 @@ from typing import Annotated, Literal
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-ENV_PREFIX = "OMNISKEL_"
+from omniskel.model.paths import DEFAULT_BUNDLE, NO_BUNDLE_HINT
 
-# The bundled default model lives next to the package in the repo (and at the same relative place in the image).
-DEFAULT_BUNDLE = Path(__file__).resolve().parents[1] / "models" / "default"
+ENV_PREFIX = "OMNISKEL_"
 
 # Probe paths served by the REST adapter. Liveness never touches the model; readiness means loaded, warmed and
 # not draining. The /v2 pair is the Open Inference Protocol spelling of the same two checks.
@@ -57,7 +56,9 @@ class Settings(BaseSettings):
     grpc_reflection: bool = Field(True, description="Serve gRPC server reflection (so `grpcurl list` works).")
 
     # model
-    bundle: Path | None = Field(None, description="Model bundle directory; unset = the bundled models/default.")
+    bundle: Path | None = Field(
+        None, description="Model bundle directory; unset = a checkout's models/default (not in an installed wheel)."
+    )
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="auto = cuda when available, else cpu.")
     threads: int = Field(0, ge=0, description="torch intra-op threads; 0 = torch's default.")
     warmup: bool = Field(True, description="Run one real generation per length bucket before reporting ready.")
@@ -115,10 +116,7 @@ class Settings(BaseSettings):
         if path.is_dir():
             return path
         origin = f"{ENV_PREFIX}BUNDLE" if self.bundle is not None else "the bundled default"
-        raise BundleNotFoundError(
-            f"no model bundle at {path} ({origin}); set {ENV_PREFIX}BUNDLE=/path/to/bundle or `omniskel serve "
-            "--bundle PATH` (a tiny random-init bundle for trying the server: omniskel.model.bundle.make_random_bundle)"
-        )
+        raise BundleNotFoundError(f"no model bundle at {path} ({origin}); {NO_BUNDLE_HINT}")
 
     def all_api_keys(self) -> list[str]:
         """Keys from the env list plus the key file; empty means the API is open."""

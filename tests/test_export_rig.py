@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
+from omniskel.bench.export import procedural_motion
 from omniskel.model.bvh import _axis_rotation
 from omniskel.model.export import OUTPUT_FPS, ExportError, MotionClip, export, formats, get_format, write
-from omniskel.model.export.bench import BENCH_FRAMES, procedural_motion, run_export_benchmark
 from omniskel.model.export.bvh import euler_zxy_degrees
 from omniskel.model.export.rig import build_rig, frame_count, proxy_mesh
 from omniskel.model.kinematics import matrix_to_quat
@@ -172,10 +172,3 @@ def test_custom_joint_names_reach_every_format(rigid_clip, tmp_path):
     stage = Usd.Stage.Open(str(path))
     skeleton = UsdSkel.Skeleton(stage.GetPrimAtPath("/Character/Skeleton"))
     assert tuple(skeleton.GetJointNamesAttr().Get()) == names
-
-
-def test_benchmark_reports_every_format():
-    summary = run_export_benchmark(repeats=1)
-    assert summary["frames"] == BENCH_FRAMES and set(summary["formats"]) == set(formats())
-    for entry in summary["formats"].values():
-        assert entry["bytes"] > 1000 and entry["total_ms"] >= entry["write_ms"] > 0

@@ -8,7 +8,6 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from omniskel.model.bench_mro import run_mro_benchmark
 from omniskel.model.dataset.loader import SkeleMotion
 from omniskel.model.features import motion_features, positions_from_features
 from omniskel.model.kinematics import bone_vectors, rebuild_from_directions
@@ -194,13 +193,6 @@ def test_nan_joint_is_a_degenerate_bone():
     out = unit(bone_vectors(restored))
     assert torch.allclose(out[1, [18, 20]], out[0, [18, 20]])
     assert torch.allclose(restored[1, :18], positions[1, :18])
-
-
-def test_benchmark_runs_and_reports():
-    """Smoke test of the benchmark (not a timing assertion: `python -m omniskel.model.bench_mro` measures)."""
-    report = run_mro_benchmark(batch=2, frames=8, repeats=3)
-    assert report["batch"] == 2 and report["frames"] == 8 and report["repeats"] == 3
-    assert 0 < report["min_ms"] <= report["median_ms"] <= report["max_ms"]
 
 
 def test_served_restore_exact_lengths_feet_on_the_floor_and_padding_never_leaks():

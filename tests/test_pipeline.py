@@ -246,21 +246,6 @@ def test_sample_tokens_top_k_and_temperature():
     torch.testing.assert_close(freq, row[0].softmax(-1), atol=0.015, rtol=0)
 
 
-def test_benchmark_reports_stages_throughput_and_glue(pipe):
-    from omniskel.model.bench_pipeline import run_pipeline_benchmark
-
-    lines: list[str] = []
-    report = run_pipeline_benchmark(pipe, batch_sizes=(1, 2), duration_s=1.0, repeats=1, log=lines.append)
-    assert set(report["batches"]) == {1, 2}
-    row = report["batches"][2]
-    assert set(STAGES) <= set(row) and 0 < row["network"] <= row["total"]
-    assert row["throughput"] == pytest.approx(2 / row["total"]) and 0 <= row["glue_share"] < 1
-    assert report["parameters"]["total"] > 0 and report["peak_memory_mb"] > 0
-    assert any("req/s" in line for line in lines)
-    # the timing wrappers are removed afterwards
-    assert "guided_logits" not in vars(pipe.bundle.mask)
-
-
 @pytest.mark.parametrize("ext", [".bvh", ".json", ".npy"])
 def test_generate_to_file_writes_the_format_of_the_extension(pipe, tmp_path, ext):
     from omniskel.model.generate import generate_to_file

@@ -33,6 +33,8 @@ COPY README.md ./
 COPY omniskel omniskel
 COPY model model
 COPY service service
+COPY configs configs
+COPY proto proto
 RUN pip wheel --no-deps --wheel-dir /wheels .
 
 # 3. Runtime: the dependency layer as built, then the project, configs and entrypoint in small layers.

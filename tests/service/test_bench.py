@@ -1,6 +1,6 @@
 """The serve benchmark runs end to end against a live server and reports what the issue asks for."""
 
-from omniskel.service.bench import format_report, run_serve_benchmark
+from omniskel.bench.serve import format_report, run_serve_benchmark
 
 
 def test_serve_benchmark_against_a_running_server(tiny_server):

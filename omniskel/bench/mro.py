@@ -1,6 +1,6 @@
 """MRO timing: batch × frames poses through `motion_restoration`, median wall time (goal: 32 × 196 ≤ 2 ms).
 
-Run: `python -m omniskel.model.bench_mro [--batch 32 --frames 196 --repeats 50 --threads 2]`.
+Run: `python -m omniskel.bench.mro [--batch 32 --frames 196 --repeats 50 --threads 2]`.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import time
 
 import torch
 
-from .mro import motion_restoration
-from .skeleton import presets
+from omniskel.model.mro import motion_restoration
+from omniskel.model.skeleton import presets
 
 
 def run_mro_benchmark(

@@ -20,10 +20,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..kinematics import forward_kinematics, yaw_quat
-from ..skeleton import NUM_JOINTS, Skeleton, presets
-from .registry import formats, write_rig
-from .rig import NATIVE_FPS, MotionClip, build_rig
+from omniskel.model.export.registry import formats, write_rig
+from omniskel.model.export.rig import NATIVE_FPS, MotionClip, build_rig
+from omniskel.model.kinematics import forward_kinematics, yaw_quat
+from omniskel.model.skeleton import NUM_JOINTS, Skeleton, presets
 
 BENCH_FRAMES = 196
 GOAL_MS = 50.0

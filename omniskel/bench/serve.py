@@ -6,7 +6,7 @@ sizes from /metrics. The service's overhead is measured per request against the 
 same request (its Server-Timing), not against a separate run: on a shared CPU box separate runs differ by
 more than the overhead. Optionally a soak at the highest level, reporting the server's RSS at start and end.
 
-    from omniskel.service.bench import run_serve_benchmark, format_report
+    from omniskel.bench.serve import run_serve_benchmark, format_report
     print(format_report(run_serve_benchmark(levels=(1, 4, 16, 32), seconds_per_level=20)))
 """
 
@@ -21,12 +21,14 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import httpx
 from prometheus_client.parser import text_string_to_metric_families
 
-from .settings import ENV_PREFIX, Settings
+from omniskel.service.settings import ENV_PREFIX, Settings
+
+if TYPE_CHECKING:
+    import httpx  # a dev dependency: imported where the benchmark runs, so the package imports without it
 
 BENCH_TEXT = "a person walks forward, turns left and waves"
 
@@ -66,6 +68,8 @@ def _scrape(client: httpx.Client) -> dict[str, float]:
 
 
 async def _level(url: str, clients: int, seconds: float, body: dict[str, Any]) -> dict[str, Any]:
+    import httpx
+
     latencies: list[float] = []
     pipeline: list[float] = []  # the pipeline's own time for the same requests, from Server-Timing
     exports: list[float] = []
@@ -124,6 +128,10 @@ def run_serve_benchmark(
     flagged in the result). url: an already running server instead of starting one. server_env: extra
     OMNISKEL_* variables for the started server. soak_s > 0: a soak at the highest level with the server's RSS
     before and after."""
+    try:
+        import httpx
+    except ImportError as exc:
+        raise ModuleNotFoundError("omniskel bench serve needs httpx, a dev dependency: pip install httpx") from exc
     body = {"text": BENCH_TEXT, "duration_s": clip_s, "seed": 1, "format": fmt}
     result: dict[str, Any] = {"levels": [], "clip_s": clip_s, "format": fmt}
     proc = None

@@ -21,9 +21,9 @@ from typing import Any
 
 import torch
 
-from .bundle import make_random_bundle
-from .pipeline import STAGES, GenerationRequest, GenerationResult, Pipeline
-from .skeleton import presets
+from omniskel.model.bundle import make_random_bundle
+from omniskel.model.pipeline import STAGES, GenerationRequest, GenerationResult, Pipeline
+from omniskel.model.skeleton import presets
 
 TEXTS = (
     "a person waves the right hand",

@@ -1,0 +1,39 @@
+"""Smoke tests of the benchmarks in omniskel/bench (not timing assertions: `omniskel bench …` measures). The serve
+benchmark needs a live server and is tested beside the server fixtures, in tests/service/test_bench.py."""
+
+import pytest
+
+from omniskel.bench.export import BENCH_FRAMES, run_export_benchmark
+from omniskel.bench.mro import run_mro_benchmark
+from omniskel.bench.pipeline import run_pipeline_benchmark
+from omniskel.model.bundle import make_random_bundle
+from omniskel.model.export import formats
+from omniskel.model.pipeline import STAGES, Pipeline
+
+
+def test_mro_benchmark_runs_and_reports():
+    report = run_mro_benchmark(batch=2, frames=8, repeats=3)
+    assert report["batch"] == 2 and report["frames"] == 8 and report["repeats"] == 3
+    assert 0 < report["min_ms"] <= report["median_ms"] <= report["max_ms"]
+
+
+def test_pipeline_benchmark_reports_stages_throughput_and_glue(tmp_path):
+    make_random_bundle(tmp_path, "tiny")
+    pipe = Pipeline.from_bundle(tmp_path, device="cpu")
+    lines: list[str] = []
+    report = run_pipeline_benchmark(pipe, batch_sizes=(1, 2), duration_s=1.0, repeats=1, log=lines.append)
+    assert set(report["batches"]) == {1, 2}
+    row = report["batches"][2]
+    assert set(STAGES) <= set(row) and 0 < row["network"] <= row["total"]
+    assert row["throughput"] == pytest.approx(2 / row["total"]) and 0 <= row["glue_share"] < 1
+    assert report["parameters"]["total"] > 0 and report["peak_memory_mb"] > 0
+    assert any("req/s" in line for line in lines)
+    # the timing wrappers are removed afterwards
+    assert "guided_logits" not in vars(pipe.bundle.mask)
+
+
+def test_export_benchmark_reports_every_format():
+    summary = run_export_benchmark(repeats=1)
+    assert summary["frames"] == BENCH_FRAMES and set(summary["formats"]) == set(formats())
+    for entry in summary["formats"].values():
+        assert entry["bytes"] > 1000 and entry["total_ms"] >= entry["write_ms"] > 0
