@@ -45,11 +45,10 @@ COPY --from=deps /opt/venv /opt/venv
 ENV PATH=/opt/venv/bin:$PATH \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
+# The weights are not in the wheel (CC BY-NC 4.0, see model/paths.py): OMNISKEL_BUNDLE below points at this copy.
 COPY models/default /app/models/default
-# models/ next to the installed package too, where the code's default bundle path points (as in a checkout).
 RUN --mount=type=bind,from=wheel,source=/wheels,target=/wheels \
     pip install --no-deps /wheels/*.whl \
- && ln -s /app/models "$(python -c 'import omniskel, pathlib; print(pathlib.Path(omniskel.__file__).parent)')/models" \
  && python -c "import omniskel.cli, omniskel.service.server"
 WORKDIR /app
 # HF_HUB_OFFLINE / TRANSFORMERS_OFFLINE: the text encoder's weights ship inside a pip package; nothing downloads.

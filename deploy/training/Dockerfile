@@ -45,12 +45,11 @@ COPY --from=deps /opt/venv /opt/venv
 ENV PATH=/opt/venv/bin:$PATH \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
-# The project evaluator, so `omniskel eval` in this image measures with the same weights as the model card;
-# linked next to the installed package, where its default path points (as in a checkout).
+# The project evaluator, so `omniskel eval` in this image measures with the same weights as the model card; not in
+# the wheel (CC BY-NC 4.0, see model/paths.py): OMNISKEL_EVALUATOR below points at this copy.
 COPY models/evaluator /app/models/evaluator
 RUN --mount=type=bind,from=wheel,source=/wheels,target=/wheels \
     pip install --no-deps /wheels/*.whl \
- && ln -s /app/models "$(python -c 'import omniskel, pathlib; print(pathlib.Path(omniskel.__file__).parent)')/models" \
  && python -c "import omniskel.cli, omniskel.model.train.vae"
 COPY configs /app/configs
 COPY --chmod=755 deploy/training/entrypoint.sh /usr/local/bin/omniskel-train
@@ -59,7 +58,8 @@ ENV PYTHONUNBUFFERED=1 \
     HOME=/tmp \
     HF_HUB_OFFLINE=1 \
     TRANSFORMERS_OFFLINE=1 \
-    NVIDIA_DRIVER_CAPABILITIES=compute,utility
+    NVIDIA_DRIVER_CAPABILITIES=compute,utility \
+    OMNISKEL_EVALUATOR=/app/models/evaluator
 USER 10001:10001
 VOLUME ["/data", "/checkpoints"]
 # torchrun turns SIGTERM into a clean stop of its workers; the next start resumes from the checkpoint under --out.

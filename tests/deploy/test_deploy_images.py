@@ -4,6 +4,7 @@ ports, env vars, paths and commands are the ones the code serves and reads."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -27,7 +28,6 @@ from deploy_helpers import (
 from docker.utils.build import exclude_paths
 
 from omniskel.healthcheck import CHECKS
-from omniskel.service import settings as settings_module
 from omniskel.service.settings import ENV_PREFIX, deployment_contract, env_var_names
 
 DOCKERFILES = [SERVE_DOCKERFILE, TRAIN_DOCKERFILE]
@@ -60,6 +60,21 @@ def test_entrypoint_passes_shellcheck():
     assert out.returncode == 0, out.stdout
 
 
+def _defaults_under(env: dict[str, str]) -> dict[str, str]:
+    """model/paths.py's default bundle and evaluator in a fresh interpreter that has an image's OMNISKEL_* vars."""
+    probe = "import json; from omniskel.model import paths; print(json.dumps({'bundle': str(paths.DEFAULT_BUNDLE), 'evaluator': str(paths.DEFAULT_EVALUATOR)}))"
+    clean = {k: v for k, v in os.environ.items() if not k.startswith(ENV_PREFIX)}
+    out = subprocess.run(
+        [sys.executable, "-c", probe],
+        env={**clean, **{k: v for k, v in env.items() if k.startswith(ENV_PREFIX)}},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
 def test_serving_image_matches_the_server_contract(monkeypatch):
     contract = deployment_contract()
     serve = stage(SERVE_DOCKERFILE, "serve")
@@ -72,11 +87,8 @@ def test_serving_image_matches_the_server_contract(monkeypatch):
     # the bundle the image points at is the one it copies in
     copies = {c.value[-1]: c.value[0] for c in serve if c.cmd == "COPY" and not c.flags}
     assert copies.get(str(settings.bundle)) == DEFAULT_BUNDLE
-    # and the code's own default (<package root>/models/default) resolves to it too, via a symlink
-    package_root = Path(settings_module.__file__).resolve().parents[1]
-    first, *_ = settings_module.DEFAULT_BUNDLE.relative_to(package_root).parts
-    runs = " ".join(c.value[0] for c in serve if c.cmd == "RUN")
-    assert f"ln -s /app/{first} " in runs and str(settings.bundle).startswith(f"/app/{first}/")
+    # and the code's own default (the wheel has no weights) resolves to it too, in a process with the image's env
+    assert _defaults_under(env)["bundle"] == str(settings.bundle)
     assert one(serve, "ENTRYPOINT").value == ("omniskel", "serve")
     assert one(serve, "STOPSIGNAL").value == ("SIGTERM",)
     assert int(one(serve, "USER").value[0].split(":")[0]) != 0
@@ -94,7 +106,11 @@ def test_training_image_runs_the_entrypoint():
     copied = {c.value[-1]: c.value[0] for c in train if c.cmd == "COPY" and "--from=build" not in c.flags}
     assert copied[f"/usr/local/bin/{entry}"] == str(ENTRYPOINT.relative_to(ROOT))
     assert one(train, "STOPSIGNAL").value == ("SIGTERM",)
-    assert not any(k.startswith(ENV_PREFIX) for k in env_of(train)), "training reads no server settings"
+    env = env_of(train)
+    assert not set(env) & set(env_var_names()), "training reads no server settings"
+    # the evaluator it copies in is the code's default one (the wheel has no weights)
+    evaluator = next(c.value[-1] for c in train if c.cmd == "COPY" and c.value[0] == "models/evaluator")
+    assert _defaults_under(env)["evaluator"] == evaluator
     # data and checkpoints are volumes, never layers
     assert set(one(train, "VOLUME").value) == {"/data", "/checkpoints"}
     assert not any(c.cmd == "COPY" and c.value[0].startswith("data") for c in train)
