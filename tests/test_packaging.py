@@ -22,7 +22,9 @@ import urllib.request
 import zipfile
 from pathlib import Path
 
+import grpc
 import pytest
+from grpc_health.v1 import health_pb2, health_pb2_grpc
 
 from omniskel.model import paths
 
@@ -170,10 +172,15 @@ def test_installed_package_is_the_wheel_and_finds_its_configs(installed, outside
     assert (config_dir / "t2m" / "tiny.yaml").is_file() and config_dir.is_relative_to(installed.parent)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
+def _free_ports(n: int) -> list[int]:
+    """n distinct free ports (all held open while picking, so none is picked twice)."""
+    sockets = [socket.socket() for _ in range(n)]
+    for s in sockets:
         s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    ports = [s.getsockname()[1] for s in sockets]
+    for s in sockets:
+        s.close()
+    return ports
 
 
 def _get(url: str, body: dict | None = None) -> tuple[int, bytes]:
@@ -201,22 +208,29 @@ def test_installed_cli_makes_a_bundle_generates_and_serves(installed, outside, t
     absent = _run([omniskel, "generate", "--text", "a person walks", "--out", "x.bvh"], outside)
     assert absent.returncode == 2 and "OMNISKEL_BUNDLE" in absent.stderr and "Traceback" not in absent.stderr
 
-    http, grpc = _free_port(), _free_port()
-    server = subprocess.Popen(
-        [omniskel, "serve", "--bundle", "bundle", "--host", "127.0.0.1", "--http-port", str(http)]
-        + ["--grpc-port", str(grpc)],
-        env=outside,
-    )
+    http_port, grpc_port = _free_ports(2)
+    log = tmp_path / "serve.log"
+    with log.open("w") as output:
+        server = subprocess.Popen(
+            [omniskel, "serve", "--bundle", "bundle", "--host", "127.0.0.1", "--http-port", str(http_port)]
+            + ["--grpc-port", str(grpc_port)],
+            env=outside,
+            stdout=output,
+            stderr=subprocess.STDOUT,
+        )
     try:
-        base = f"http://127.0.0.1:{http}"
+        base = f"http://127.0.0.1:{http_port}"
         deadline = time.monotonic() + 120
         while _get_or_none(f"{base}/readyz") != 200:
-            assert server.poll() is None, "the server exited"
-            assert time.monotonic() < deadline, "not ready within 120 s"
+            assert server.poll() is None, f"the server exited:\n{log.read_text()}"
+            assert time.monotonic() < deadline, f"not ready within 120 s:\n{log.read_text()}"
             time.sleep(0.5)
         request = {"text": "a person waves", "skeleton": {"preset": "child"}, "duration_s": 1, "format": "bvh"}
         status, body = _get(f"{base}/v1/generate", request)
         assert status == 200 and body.startswith(b"HIERARCHY")
+        with grpc.insecure_channel(f"127.0.0.1:{grpc_port}") as channel:
+            health = health_pb2_grpc.HealthStub(channel).Check(health_pb2.HealthCheckRequest(service=""), timeout=30)
+        assert health.status == health_pb2.HealthCheckResponse.SERVING
     finally:
         server.terminate()
         server.wait(timeout=60)
