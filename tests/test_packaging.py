@@ -142,7 +142,7 @@ def installed(wheel, tmp_path_factory) -> Path:
     (site / "project_venv.pth").write_text(sysconfig.get_path("purelib") + "\n")  # a path line: no .pth runs there
     out = subprocess.run(
         [sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "install", "-q", "--no-deps"]
-        + ["--no-index", str(wheel)],
+        + ["--no-index", "--ignore-installed", str(wheel)],  # never touch the project venv's editable install
         capture_output=True,
         text=True,
         timeout=300,
