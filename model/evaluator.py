@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import torch
 import torch.nn as nn
@@ -29,10 +28,9 @@ from safetensors.torch import load_file
 from .dataset.loader import SkeleMotion
 from .features import motion_parts
 from .kinematics import repose
+from .paths import DEFAULT_EVALUATOR as DEFAULT_EVALUATOR  # re-exported: its users import it from here
 from .skeleton import presets
 
-# The committed project evaluator (models/evaluator/MODEL_CARD.md): every table in the project is measured with it.
-DEFAULT_EVALUATOR = Path(__file__).resolve().parents[1] / "models" / "evaluator"
 EVAL_FEATURE_DIM = 4 + 21 * 3 + 22 * 3 + 4  # root, RIC (joints 1..21), velocities, contacts
 
 
