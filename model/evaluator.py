@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import torch
 import torch.nn as nn
@@ -29,6 +30,7 @@ from .dataset.loader import SkeleMotion
 from .features import motion_parts
 from .kinematics import repose
 from .paths import DEFAULT_EVALUATOR as DEFAULT_EVALUATOR  # re-exported: its users import it from here
+from .paths import EVALUATOR_ENV
 from .skeleton import presets
 
 EVAL_FEATURE_DIM = 4 + 21 * 3 + 22 * 3 + 4  # root, RIC (joints 1..21), velocities, contacts
@@ -139,6 +141,11 @@ class Evaluator(nn.Module):
 def load_evaluator(directory: str | Path) -> tuple[Evaluator, dict]:
     """A trained evaluator and its vocabulary ({"contents": [...], "styles": [...], "text_encoder": ref})."""
     directory = Path(directory)
+    if not (directory / "config.json").is_file():
+        raise FileNotFoundError(
+            f"no trained evaluator at {directory}: pass --evaluator DIR or set {EVALUATOR_ENV} (a checkout has one "
+            "in models/evaluator; an installed package carries no weights)"
+        )
     cfg = EvaluatorConfig(**json.loads((directory / "config.json").read_text()))
     model = Evaluator(cfg)
     model.load_state_dict(load_file(str(directory / "model.safetensors")))

@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 import torch
 
 from omniskel.model.dataset.loader import SkeleMotion
@@ -82,3 +83,8 @@ def test_the_committed_evaluator_recognises_real_motions_on_any_skeleton(tiny_da
     similarity = judge.embed(motions) @ judge.embed_texts(unique).T  # (N, unique captions)
     best = [action_of[unique[int(i)]] for i in similarity.argmax(-1)]
     assert np.mean([b == t for b, t in zip(best, labels)]) >= 0.75  # measured 0.85; its top-1 R-precision is 0.78
+
+
+def test_a_missing_evaluator_names_what_to_set(tmp_path):
+    with pytest.raises(FileNotFoundError, match="OMNISKEL_EVALUATOR"):
+        load_evaluator(tmp_path)
