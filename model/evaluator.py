@@ -45,7 +45,8 @@ class EvaluatorConfig:
 
 def evaluator_features(positions: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
     """(B, T−1, 137) features of motions (B, T, 22, 3) on skeletons (B, 22), re-posed on the canonical rig."""
-    canonical = torch.as_tensor(presets()["default"].bone_lengths, dtype=positions.dtype).expand_as(lengths)
+    canonical = torch.as_tensor(presets()["default"].bone_lengths, dtype=positions.dtype, device=positions.device)
+    canonical = canonical.expand_as(lengths)
     parts = motion_parts(repose(positions, lengths.to(positions), canonical))
     lead = parts.root.shape[:-1]
     return torch.cat(
@@ -63,18 +64,24 @@ class MotionEncoder(nn.Module):
         self.gru = nn.GRU(cfg.hidden, cfg.hidden, batch_first=True, bidirectional=True)
         self.out = nn.Linear(2 * cfg.hidden, cfg.embed)
 
-    def forward(self, features: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
-        """features (B, T, 137) normalised, frames (B,) valid lengths → (B, embed) unit vectors.
-        A motion's embedding does not depend on the batch it is padded into: padding is zeroed before each
-        convolution (what the convolution's own zero padding gives a clip alone), and the GRU runs over the
-        floor(frames / 4) steps computed from real frames only."""
+    def convolve(self, features: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
+        """features (B, T, 137) normalised, frames (B,) valid lengths → (B, ⌊T/4⌋, hidden). Padding is zeroed
+        before each convolution: what the convolution's own zero padding gives a clip alone."""
         x = features.transpose(1, 2)  # (B, 137, T)
         for conv in (self.conv1, self.conv2):
             x = x * (torch.arange(x.shape[-1], device=x.device)[None] < frames[:, None]).to(x)[:, None, :]
             x = conv(x)  # (B, hidden, ⌊T/2⌋) per convolution
             frames = frames // 2
-        steps = frames.clamp(1, x.shape[-1]).cpu()
-        packed = nn.utils.rnn.pack_padded_sequence(x.transpose(1, 2), steps, batch_first=True, enforce_sorted=False)
+        return x.transpose(1, 2)
+
+    def forward(self, features: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
+        """features (B, T, 137) normalised, frames (B,) valid lengths → (B, embed) unit vectors.
+        A motion's embedding does not depend on the batch it is padded into: the convolutions see zeros past
+        its frames, and the GRU runs over the floor(frames / 4) steps computed from real frames only (packed:
+        the step counts go to the host, which pack_padded_sequence needs)."""
+        x = self.convolve(features, frames)  # (B, ⌊T/4⌋, hidden)
+        steps = (frames // 4).clamp(1, x.shape[1]).cpu()
+        packed = nn.utils.rnn.pack_padded_sequence(x, steps, batch_first=True, enforce_sorted=False)
         _, last = self.gru(packed)  # (2, B, hidden): final state of each direction
         return F.normalize(self.out(torch.cat((last[0], last[1]), dim=-1)), dim=-1)
 

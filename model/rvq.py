@@ -103,7 +103,8 @@ class EMAQuantizer(nn.Module):
         if self.training:
             self._update(x, indices)
         codes = F.embedding(indices, self.codebook)  # after the update, as MoMask does
-        usage = torch.bincount(indices, minlength=self.num_codes).float()
+        # counted by index_add_, not bincount: bincount's output size depends on the values (a host sync on a GPU)
+        usage = x.new_zeros(self.num_codes).index_add_(0, indices, x.new_ones(indices.shape))
         p = usage / usage.sum().clamp_min(1.0)
         perplexity = torch.exp(-(p * torch.log(p + 1e-10)).sum())
         return codes, indices, perplexity

@@ -10,6 +10,9 @@ A checkpoint directory holds
     normalizer.safetensors feature statistics
     train_config.json      the training config it was trained with
     trainer_state.pt       step, optimiser, schedule and every rank's RNG states, for an exact `--resume`
+
+A resume on another number of ranks (or GPUs) is not exact but works: rank r continues the random streams that
+rank r saved, and ranks the checkpoint did not have start theirs from the seed.
 """
 
 from __future__ import annotations
@@ -113,12 +116,17 @@ def shutdown(rt: Runtime) -> None:
         dist.destroy_process_group()
 
 
+def barrier(rt: Runtime) -> None:
+    """Wait for every rank (nothing when one process runs)."""
+    if rt.distributed and dist.is_initialized():
+        dist.barrier()
+
+
 def leave_together(rt: Runtime) -> None:
     """Barrier at the end of a finished run. Without it, a rank tore down its process group while rank 0
     still ran the final validation, and under CPU load it aborted at exit (gloo: "terminate called
     without an active exception")."""
-    if rt.distributed and dist.is_initialized():
-        dist.barrier()
+    barrier(rt)
 
 
 def wrap_ddp(model: nn.Module, rt: Runtime) -> nn.Module:
@@ -134,12 +142,17 @@ def autocast(rt: Runtime, cfg: TrainConfig) -> contextlib.AbstractContextManager
     """Mixed precision on GPUs: bf16 where supported, else fp16 (with `grad_scaler`); nothing on CPU."""
     if rt.device.type != "cuda" or not cfg.mixed_precision:
         return contextlib.nullcontext()
-    dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    dtype = torch.bfloat16 if _native_bf16() else torch.float16
     return torch.autocast("cuda", dtype=dtype)
 
 
+def _native_bf16() -> bool:
+    """bf16 in hardware: the default of is_bf16_supported counts the emulated bf16 of T4 and older cards too."""
+    return torch.cuda.is_bf16_supported(including_emulation=False)
+
+
 def grad_scaler(rt: Runtime, cfg: TrainConfig) -> torch.amp.GradScaler:
-    fp16 = rt.device.type == "cuda" and cfg.mixed_precision and not torch.cuda.is_bf16_supported()
+    fp16 = rt.device.type == "cuda" and cfg.mixed_precision and not _native_bf16()
     return torch.amp.GradScaler("cuda", enabled=fp16)
 
 
@@ -170,18 +183,22 @@ def seed_everything(seed: int, rank: int) -> np.random.Generator:
     return np.random.default_rng([seed, rank])
 
 
-def rng_state(data_rng: np.random.Generator) -> dict[str, Any]:
+def rng_state(data_rng: np.random.Generator, device: torch.device) -> dict[str, Any]:
+    """This rank's random streams: torch's CPU generator, the data generator and the generator of the rank's own
+    GPU only, so that a rank resuming on another machine restores all it was given (every visible GPU's state
+    did not fit a resume with fewer GPUs per process)."""
     state: dict[str, Any] = {"torch": torch.get_rng_state(), "numpy": data_rng.bit_generator.state}
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
+    if device.type == "cuda":
+        state["cuda"] = torch.cuda.get_rng_state(device)
     return state
 
 
-def set_rng_state(state: dict[str, Any], data_rng: np.random.Generator) -> None:
+def set_rng_state(state: dict[str, Any], data_rng: np.random.Generator, device: torch.device) -> None:
+    """Restore `rng_state`; a GPU generator only where both the saved and this rank run on a GPU."""
     torch.set_rng_state(state["torch"])
     data_rng.bit_generator.state = state["numpy"]
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
+    if "cuda" in state and device.type == "cuda":
+        torch.cuda.set_rng_state(state["cuda"], device)
 
 
 def gather_objects(rt: Runtime, obj: Any) -> list[Any]:
@@ -219,7 +236,7 @@ def save_checkpoint(
 ) -> Path:
     """Write out_dir/checkpoint atomically (rank 0). Collective: every rank must call it. Raises if the
     ranks' weights differ, which would mean the distributed run is broken."""
-    rngs = gather_objects(rt, rng_state(data_rng))
+    rngs = gather_objects(rt, rng_state(data_rng, rt.device))
     digests = gather_objects(rt, state_digest(model))
     if len(set(digests)) != 1:
         raise RuntimeError(f"ranks hold different weights at step {step}: {digests}")
@@ -273,16 +290,18 @@ def load_checkpoint(
     scheduler: torch.optim.lr_scheduler.LRScheduler,
     data_rng: np.random.Generator,
 ) -> int:
-    """Restore weights, optimiser, schedule and this rank's RNG states; returns the step to continue from."""
+    """Restore weights, optimiser, schedule and this rank's RNG states (the ones rank `rt.rank` saved, if the
+    checkpoint has that rank; see the module docstring); returns the step to continue from."""
     model.load_state_dict(load_file(str(directory / "model.safetensors"), device=str(rt.device)))
     state = torch.load(directory / "trainer_state.pt", map_location="cpu", weights_only=True)  # moved by the optimiser
     optimizer.load_state_dict(state["optimizer"])
     scheduler.load_state_dict(state["scheduler"])
     rngs = state["rng"]
-    if len(rngs) == rt.world_size:
-        set_rng_state(rngs[rt.rank], data_rng)
-    elif rt.is_main:
-        print(f"resume: checkpoint has {len(rngs)} rank(s), now {rt.world_size}: RNG streams restart")
+    if rt.rank < len(rngs):
+        set_rng_state(rngs[rt.rank], data_rng, rt.device)
+    if len(rngs) != rt.world_size and rt.is_main:
+        print(f"resume: checkpoint saved by {len(rngs)} rank(s), now {rt.world_size}: ranks below "
+              f"{min(len(rngs), rt.world_size)} continue their random streams, the others start from the seed")  # fmt: skip
     return int(state["step"])
 
 

@@ -36,8 +36,10 @@ from ..sr_vae import SRVAE, SRVAEConfig
 from ..text_encoder import CachedTextEncoder, build_text_encoder, pad_words
 from .common import (
     RunLogger,
+    Runtime,
     TrainConfig,
     autocast,
+    barrier,
     grad_scaler,
     init_runtime,
     leave_together,
@@ -170,13 +172,24 @@ class _Loss(nn.Module):
         return self.model.loss(text, n)
 
 
-def _text_encoder(reference: dict[str, Any] | None, tokens_dir: Path, captions: list[str],
+def _text_encoder(reference: dict[str, Any] | None, tokens_dir: Path, captions: list[str], rt: Runtime,
                   words: bool = False) -> CachedTextEncoder:  # fmt: skip
     """The frozen encoder with every caption embedded once (and its word features, with `words`); the cache
-    file is keyed by the encoder reference."""
+    file is keyed by the encoder reference. Only rank 0 writes it: the other ranks wait for it, then read it
+    (several ranks writing one file could leave a torn cache for the next run)."""
     encoder = CachedTextEncoder(build_text_encoder(reference))
     key = hashlib.sha256(json.dumps(encoder.reference, sort_keys=True).encode()).hexdigest()[:12]
     cache = tokens_dir / f"text_cache_{key}.pt"
+    if rt.is_main:
+        _embed_captions(encoder, cache, captions, words, write=True)
+    barrier(rt)
+    if not rt.is_main:
+        _embed_captions(encoder, cache, captions, words, write=False)
+    return encoder
+
+
+def _embed_captions(encoder: CachedTextEncoder, cache: Path, captions: list[str], words: bool, write: bool) -> None:
+    """Read the cache file, embed the captions it lacks and, with `write`, save it if it grew."""
     if cache.is_file():
         encoder.load(cache)
     missing = [c for c in captions if c not in encoder.cache]
@@ -185,9 +198,8 @@ def _text_encoder(reference: dict[str, Any] | None, tokens_dir: Path, captions: 
         encoder.encode(missing[i : i + 256])
     for i in range(0, len(missing_words), 256):
         encoder.encode_words(missing_words[i : i + 256])
-    if missing or missing_words:
+    if write and (missing or missing_words):
         encoder.save(cache)
-    return encoder
 
 
 @torch.no_grad()
@@ -239,7 +251,8 @@ def train_t2m(kind: str, config_path: str | Path, tokens_dir: str | Path, out_di
         if kind != "length":
             train_data.crop = TokenCrop.from_dict(config.token_crop)
         words = kind == "mask" and config.mask.word_attention
-        encoder = _text_encoder(text_encoder, tokens_dir, train_data.all_captions() + val_data.all_captions(), words)
+        captions = train_data.all_captions() + val_data.all_captions()
+        encoder = _text_encoder(text_encoder, tokens_dir, captions, rt, words)
         nets = dict(zip(KINDS, build_token_models(config, vae_config, encoder.dim)))
         model = nets[kind].to(rt.device)
         if init_from is not None:

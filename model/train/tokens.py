@@ -44,10 +44,10 @@ def tokenize_split(
         n = min((int(length) - 1) // 4, MAX_TOKENS)
         for chunk in np.array_split(same, max(1, len(same) // batch)):
             pos, lengths = zip(*(ds.sequence(int(s)) for s in chunk))
-            pos_t = torch.from_numpy(np.stack(pos)).float()
-            len_t = torch.from_numpy(np.stack(lengths)).float()
-            feats = normalizer.normalize(motion_features(pos_t, len_t)[:, : 4 * n])  # (b, 4n, 22, 21)
-            codes = model.encode(feats.to(device), skeleton_features(len_t).to(device))  # (b, n, Q)
+            pos_t = torch.from_numpy(np.stack(pos)).to(device, torch.float32)
+            len_t = torch.from_numpy(np.stack(lengths)).to(device, torch.float32)
+            feats = normalizer.normalize(motion_features(pos_t, len_t)[:, : 4 * n])  # (b, 4n, 22, 21), on the device
+            codes = model.encode(feats, skeleton_features(len_t))  # (b, n, Q)
             tokens[chunk, :n] = codes.cpu().numpy().astype(np.int16)
             n_tokens[chunk] = n
     return {"tokens": tokens, "n_tokens": n_tokens, "motion": ds.motion.astype(np.int64)}
@@ -58,7 +58,7 @@ def tokenize_dataset(
 ) -> Path:
     """Tokenise `splits` of a built dataset with the SR-VAE at `vae_dir` (a checkpoint or a bundle's vae/)."""
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    model, normalizer = SRVAE.from_pretrained(vae_dir, device=device)  # stats stay on the CPU, like the features
+    model, normalizer = SRVAE.from_pretrained(vae_dir, device=device)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     card = {

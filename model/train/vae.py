@@ -2,7 +2,8 @@
 
 Asymmetric training (paper §3.2, Table 1): every sample is one motion window on two different skeletons of
 the dataset; the encoder reads (motion, S_in), the decoder must produce the motion of S_tgt. The
-`symmetric` ablation decodes to S_in instead. Features are computed per batch from positions.
+`symmetric` ablation decodes to S_in instead. Features are computed per batch from positions, on the training
+device.
 
 Validation on the `val` split (held out of `train`, so `test` stays unseen until evaluation), with a fixed
 sample so numbers are comparable across steps: feature L1, cross-skeleton MPJPE before and after MRO (global
@@ -64,15 +65,18 @@ class PairTensors:
 
 
 def pair_tensors(batch: PairBatch, normalizer: Normalizer, device: torch.device) -> PairTensors:
-    """Model inputs of a paired batch: features of both sides (computed on the CPU), normalised."""
-    pos_in, pos_tgt = torch.from_numpy(batch.positions_in).float(), torch.from_numpy(batch.positions_tgt).float()
-    len_in, len_tgt = torch.from_numpy(batch.lengths_in).float(), torch.from_numpy(batch.lengths_tgt).float()
+    """Model inputs of a paired batch: features of both sides, normalised, computed on `device` (on a GPU the
+    CPU would otherwise make every step wait for it: only the positions and bone lengths are copied)."""
+    pos_in, pos_tgt, len_in, len_tgt = (
+        torch.from_numpy(a).to(device, torch.float32)
+        for a in (batch.positions_in, batch.positions_tgt, batch.lengths_in, batch.lengths_tgt)
+    )
     return PairTensors(
-        motion_in=normalizer.normalize(motion_features(pos_in, len_in)).to(device),
-        skel_in=skeleton_features(len_in).to(device),
-        target=normalizer.normalize(motion_features(pos_tgt, len_tgt)).to(device),
-        skel_tgt=skeleton_features(len_tgt).to(device),
-        lengths_tgt=len_tgt.to(device),
+        motion_in=normalizer.normalize(motion_features(pos_in, len_in)),
+        skel_in=skeleton_features(len_in),
+        target=normalizer.normalize(motion_features(pos_tgt, len_tgt)),
+        skel_tgt=skeleton_features(len_tgt),
+        lengths_tgt=len_tgt,
     )
 
 
