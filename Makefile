@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: serve test test-slow lint format bench data clean
+.PHONY: serve test test-slow lint format bench bench-gpu data clean
 
 $(STAMP): pyproject.toml package.json package-lock.json
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -28,6 +28,11 @@ lint: $(STAMP)
 
 data: $(STAMP)
 	$(BIN)/omniskel data build
+
+# Every GPU figure of issue 21 in one JSON (model/bench_gpu.py); builds the dataset first if it is missing.
+bench-gpu: $(STAMP)
+	test -d data/skelemotion/train || $(BIN)/omniskel data build
+	$(BIN)/omniskel bench gpu --device cuda --out runs/bench-gpu.json
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -188,10 +188,22 @@ def bundle_sampling(bundle: Bundle) -> SamplingOptions:
         raise BundleError(f"bundle {bundle.model_id}: bad sampling defaults: {exc}") from exc
 
 
+class DeviceUnavailableError(RuntimeError):
+    """A device was asked for by name and this process cannot use it."""
+
+
 def pick_device(device: str | torch.device | None = None) -> torch.device:
-    """The given device, else CUDA, else Apple MPS, else CPU."""
+    """The given device, else CUDA, else Apple MPS, else CPU. A CUDA device asked for by name must be usable:
+    a GPU deployment whose driver or torch build does not fit stops here, instead of serving on the CPU."""
     if device is not None:
-        return torch.device(device)
+        chosen = torch.device(device)
+        if chosen.type == "cuda" and not torch.cuda.is_available():
+            build = f"CUDA {torch.version.cuda}" if torch.version.cuda else "a CPU-only build"
+            raise DeviceUnavailableError(
+                f"device {chosen} was asked for, but torch {torch.__version__} ({build}) sees no usable CUDA GPU "
+                "(driver, container runtime or device visibility); use device auto or cpu to run on the CPU"
+            )
+        return chosen
     if torch.cuda.is_available():
         return torch.device("cuda")
     if getattr(torch.backends, "mps", None) is not None and torch.backends.mps.is_available():

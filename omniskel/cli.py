@@ -31,6 +31,7 @@ COMMANDS: list[tuple[tuple[str, ...], str, str, str, str]] = [
     (("bench", "pipeline"), "per-stage generation timing and throughput", "omniskel.model.bench_pipeline", "add_arguments", "run"),
     (("bench", "export"), "file writing time per format", "omniskel.cli", "_bench_export_args", "_bench_export"),
     (("bench", "serve"), "load generator against the service", "omniskel.cli", "_bench_serve_args", "_bench_serve"),
+    (("bench", "gpu"), "pipeline, service and training figures of a GPU in one JSON (make bench-gpu)", "omniskel.model.bench_gpu", "add_arguments", "run"),
 ]  # fmt: skip
 
 

@@ -15,7 +15,16 @@ from omniskel.model.features import Normalizer, skeleton_features
 from omniskel.model.pipeline import GenerationRequest, GenerationResult, Pipeline, SamplingOptions
 from omniskel.model.skeleton import presets
 from omniskel.model.sr_vae import SRVAE, SRVAEConfig
-from omniskel.model.train.t2m import TextAugmentation, TokenCrop, TokenData, build_bundle, run_bundle, train_t2m
+from omniskel.model.train.common import Runtime
+from omniskel.model.train.t2m import (
+    TextAugmentation,
+    TokenCrop,
+    TokenData,
+    _text_encoder,
+    build_bundle,
+    run_bundle,
+    train_t2m,
+)
 from omniskel.model.train.tokens import tokenize_dataset
 
 HASH = {"kind": "hash", "dim": 32}
@@ -207,3 +216,16 @@ def test_float16_bundle_is_half_the_size_and_generates_nearly_the_same_motion(to
     )
     a, b = (bundle.vae.decode(ids, skeleton[None].float()) for bundle in (full, half))
     assert (a - b).abs().max() < 0.01 * a.abs().max()  # the same tokens decode to nearly the same motion
+
+
+def test_only_rank_0_writes_the_text_feature_cache(tmp_path):
+    """Under torchrun the other ranks wait at a barrier for rank 0's cache file and read it; none of them writes
+    it (here one process plays each rank: without a process group the barrier is a no-op)."""
+    ranks = [Runtime(rank=r, world_size=2, local_rank=r, device=torch.device("cpu")) for r in (1, 0, 1)]
+    other = _text_encoder(HASH, tmp_path, ["a person walks"], ranks[0])
+    assert not list(tmp_path.glob("text_cache_*.pt")) and "a person walks" in other.cache
+    _text_encoder(HASH, tmp_path, ["a person walks"], ranks[1])
+    (cache,) = tmp_path.glob("text_cache_*.pt")
+    written = cache.stat().st_mtime_ns
+    reader = _text_encoder(HASH, tmp_path, ["a person walks", "a person runs"], ranks[2])  # reads, never writes
+    assert cache.stat().st_mtime_ns == written and {"a person walks", "a person runs"} <= set(reader.cache)

@@ -17,7 +17,14 @@ from omniskel.model.dataset.loader import SkeleMotion
 from omniskel.model.features import bone_lengths_of
 from omniskel.model.skeleton import presets
 from omniskel.model.sr_vae import SRVAE, SRVAEConfig
-from omniskel.model.train.common import TrainConfig, make_optimizer, make_scheduler, state_digest
+from omniskel.model.train.common import (
+    Runtime,
+    TrainConfig,
+    load_checkpoint,
+    make_optimizer,
+    make_scheduler,
+    state_digest,
+)
 from omniskel.model.train.memory import estimate_memory
 from omniskel.model.train.vae import evaluate_checkpoint, retarget_batch, train_vae
 
@@ -161,6 +168,34 @@ def test_torchrun_two_cpu_ranks_hold_identical_weights(tiny_dataset, tmp_path):
     model, _ = SRVAE.from_pretrained(tmp_path / "checkpoint")
     assert state_digest(model) == digest["rank_digests"][0]  # the saved file is what the ranks held
     assert bool(model.quantizer.layers[0].initialised)
+
+
+def test_a_two_rank_checkpoint_resumes_on_one_rank(tiny_dataset, tmp_path, capsys):
+    """Saved by 2 torchrun ranks (gloo), resumed in one process: rank 0 continues the random streams rank 0
+    saved, and a CPU rank saves no GPU state (each rank saves only its own device's)."""
+    torchrun = Path(sys.executable).with_name("torchrun")
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [str(torchrun), "--standalone", "--nproc-per-node", "2", "-m", "omniskel.model.train.vae",
+           "--config", str(TINY), "--data", str(tiny_dataset), "--out", str(tmp_path), "--max-steps", "2"]  # fmt: skip
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    saved = torch.load(tmp_path / "checkpoint" / "trainer_state.pt", weights_only=False)["rng"]
+    assert len(saved) == 2 and all(set(state) == {"torch", "numpy"} for state in saved)
+    assert saved[0]["numpy"] != saved[1]["numpy"]
+
+    model = SRVAE(SRVAEConfig.from_yaml(TINY))
+    optimizer = make_optimizer(model, TrainConfig())
+    data_rng = np.random.default_rng(0)
+    one_rank = Runtime(rank=0, world_size=1, local_rank=0, device=torch.device("cpu"))
+    step = load_checkpoint(tmp_path / "checkpoint", one_rank, model, optimizer, make_scheduler(optimizer, TrainConfig()),
+                           data_rng)  # fmt: skip
+    assert step == 2 and data_rng.bit_generator.state == saved[0]["numpy"]
+    assert torch.equal(torch.get_rng_state(), saved[0]["torch"])
+    assert "checkpoint saved by 2 rank(s), now 1" in capsys.readouterr().out
+
+    train_vae(TINY, tiny_dataset, tmp_path, resume=True, max_steps=4)  # and the run continues on one rank
+    digest = json.loads((tmp_path / "checkpoint" / "digest.json").read_text())
+    assert digest["step"] == 4 and len(digest["rank_digests"]) == 1
 
 
 def test_evaluate_checkpoint_reports_all_metrics(tiny_dataset, tmp_path):
