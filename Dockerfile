@@ -7,7 +7,8 @@
 # Both variants start from the same Python 3.11 base and differ only in the PyTorch wheel index. The CUDA wheels
 # carry the CUDA runtime and cuDNN as pip packages (torch 2.13.0 is built against CUDA 13.0), so the host needs
 # only the NVIDIA driver and container toolkit. Every version comes from pyproject.toml through
-# deploy/requirements.py; none is written here.
+# deploy/requirements.py; none is written here. deploy/check_torch.py stops the build when the CUDA variant did
+# not get a CUDA build of torch.
 
 ARG PYTHON_IMAGE=python:3.11-slim-bookworm
 
@@ -20,10 +21,11 @@ ENV PIP_NO_CACHE_DIR=1 \
 WORKDIR /src
 RUN python -m venv /opt/venv
 COPY pyproject.toml ./
-COPY deploy/requirements.py deploy/
+COPY deploy/requirements.py deploy/check_torch.py deploy/
 RUN python deploy/requirements.py pyproject.toml text > requirements.txt \
  && grep '^torch==' requirements.txt > torch.txt \
  && pip install --index-url "${TORCH_INDEX_URL}" --extra-index-url https://pypi.org/simple -r torch.txt \
+ && python deploy/check_torch.py "${TORCH_INDEX_URL}" \
  && pip install -r requirements.txt
 
 # 2. The project as a wheel. The gRPC stubs are checked in (service/grpc_gen, kept in sync by a test), so there

@@ -5,8 +5,9 @@
 name: omniskel
 
 x-gpu: &gpu
-  # One GPU per container. OMNISKEL_DEVICE=auto serves on the CPU when the container sees no GPU; a host with
-  # no NVIDIA runtime at all uses compose.cpu.yaml, which drops this reservation and builds the CPU wheels.
+  # One GPU per container. The api asks for OMNISKEL_DEVICE=cuda: when the container sees no usable GPU (old
+  # driver, no runtime) it exits with that reason instead of serving on the CPU. A host with no NVIDIA runtime
+  # uses compose.cpu.yaml, which drops this reservation, builds the CPU wheels and sets OMNISKEL_DEVICE=cpu.
   resources:
     reservations:
       devices:
@@ -26,7 +27,7 @@ services:
       - "${OMNISKEL_HTTP_PORT:-8000}:8000"
       - "${OMNISKEL_GRPC_PORT:-50051}:50051"
     environment:
-      OMNISKEL_DEVICE: auto
+      OMNISKEL_DEVICE: cuda
       OMNISKEL_LOG_LEVEL: ${OMNISKEL_LOG_LEVEL:-info}
       OMNISKEL_MAX_BATCH_SIZE: ${OMNISKEL_MAX_BATCH_SIZE:-8}
       OMNISKEL_MAX_QUEUE: ${OMNISKEL_MAX_QUEUE:-64}

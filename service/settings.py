@@ -58,7 +58,9 @@ class Settings(BaseSettings):
 
     # model
     bundle: Path | None = Field(None, description="Model bundle directory; unset = the bundled models/default.")
-    device: Literal["auto", "cpu", "cuda"] = Field("auto", description="auto = cuda when available, else cpu.")
+    device: Literal["auto", "cpu", "cuda"] = Field(
+        "auto", description="auto = cuda when available, else cpu; cuda without a usable GPU stops the server."
+    )
     threads: int = Field(0, ge=0, description="torch intra-op threads; 0 = torch's default.")
     warmup: bool = Field(True, description="Run one real generation per length bucket before reporting ready.")
     foot_pinning: bool = Field(

@@ -21,10 +21,11 @@ ENV PIP_NO_CACHE_DIR=1 \
 WORKDIR /src
 RUN python -m venv /opt/venv
 COPY pyproject.toml ./
-COPY deploy/requirements.py deploy/
+COPY deploy/requirements.py deploy/check_torch.py deploy/
 RUN python deploy/requirements.py pyproject.toml text train > requirements.txt \
  && grep '^torch==' requirements.txt > torch.txt \
  && pip install --index-url "${TORCH_INDEX_URL}" --extra-index-url https://pypi.org/simple -r torch.txt \
+ && python deploy/check_torch.py "${TORCH_INDEX_URL}" \
  && pip install -r requirements.txt
 
 # 2. The project as a wheel.

@@ -54,7 +54,7 @@ def test_gpu_reservation_and_cpu_override():
     for name in gpu:
         (device,) = gpu[name]["deploy"]["resources"]["reservations"]["devices"]
         assert device["driver"] == "nvidia" and device["capabilities"] == ["gpu"]
-    assert gpu["api"]["environment"]["OMNISKEL_DEVICE"] == "auto"
+    assert gpu["api"]["environment"]["OMNISKEL_DEVICE"] == "cuda"  # no usable GPU: the server stops, loudly
     cpu = compose_config(COMPOSE, COMPOSE_CPU)["services"]
     for name, service in cpu.items():
         assert "resources" not in (service.get("deploy") or {}), name

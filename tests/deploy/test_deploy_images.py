@@ -122,6 +122,26 @@ def test_images_install_the_pinned_stack(path: Path, runtime: str, extras: list[
     assert [c.flags for c in installs] == [("--mount=type=bind,from=wheel,source=/wheels,target=/wheels",)]
 
 
+@pytest.mark.parametrize("path", [SERVE_DOCKERFILE, TRAIN_DOCKERFILE], ids=["serve", "train"])
+def test_images_check_that_a_cuda_variant_got_a_cuda_torch(path: Path):
+    """Right after torch is installed, deploy/check_torch.py is run with the index the torch came from."""
+    deps = stage(path, "deps")
+    (install,) = [c.value[0] for c in deps if c.cmd == "RUN" and "-r torch.txt" in c.value[0]]
+    assert install.index("-r torch.txt") < install.index('python deploy/check_torch.py "${TORCH_INDEX_URL}"')
+    assert any(c.cmd == "COPY" and "deploy/check_torch.py" in c.value for c in deps)
+
+
+def test_the_torch_check_refuses_a_cpu_torch_for_the_cuda_index():
+    """This machine's torch is a CPU build: it fits the CPU index and must be refused for the CUDA one."""
+    script = ROOT / "deploy" / "check_torch.py"
+    cuda = subprocess.run([sys.executable, str(script), "https://download.pytorch.org/whl/cu130"],
+                          capture_output=True, text=True)  # fmt: skip
+    assert cuda.returncode == 1 and "is not a CUDA build" in cuda.stderr
+    cpu = subprocess.run([sys.executable, str(script), "https://download.pytorch.org/whl/cpu/"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert cpu.returncode == 0, cpu.stderr
+
+
 def test_requirements_script_prints_exact_pins():
     out = subprocess.run(
         [sys.executable, str(REQUIREMENTS), str(ROOT / "pyproject.toml"), "text", "train"],

@@ -201,6 +201,19 @@ def test_variants_differ_in_device_and_image(variant, gpus):
     assert c["image"].endswith(f"/omniskel:{__version__}-{'cuda' if gpus else 'cpu'}")
 
 
+def test_the_gpu_overlay_sizes_batches_for_a_gpu(monkeypatch):
+    """The GPU overlay serves on cuda (never auto) with batches of 64 full-length clips, where the CPU keeps its
+    budget, and its queue holds a full batch behind the running one."""
+    settings = {
+        variant: settings_from_env(by_kind(render(f"serving/{variant}"), "ConfigMap")[0]["data"], monkeypatch)
+        for variant in ("cpu", "gpu")
+    }
+    gpu, cpu = settings["gpu"], settings["cpu"]
+    assert gpu.device == "cuda" and gpu.max_batch_size == 64 and gpu.max_frames_per_batch == 64 * 196
+    assert gpu.max_frames_per_batch > cpu.max_frames_per_batch and gpu.max_batch_size > cpu.max_batch_size
+    assert gpu.max_queue >= 2 * gpu.max_batch_size
+
+
 # ---- training ----
 
 TRAINING = ["training/job/cpu", "training/job/gpu", "training/pytorchjob/cpu", "training/pytorchjob/gpu"]

@@ -113,3 +113,23 @@ def test_probes_healthcheck_metrics_and_drain(server, deployment):
     server["proc"].send_signal(signal.Signals[one(stage(SERVE_DOCKERFILE, "serve"), "STOPSIGNAL").value[0]])
     assert server["proc"].wait(grace) == 0
     assert time.monotonic() - started < grace
+
+
+def test_the_gpu_deployment_without_a_gpu_stops_with_the_reason(tmp_path):
+    """The GPU overlay's settings (device=cuda) on this CPU-only machine: the entrypoint exits 1 and says why,
+    instead of serving on the CPU at a fraction of the speed the deployment was sized for."""
+    (configmap,) = by_kind(render("serving/gpu"), "ConfigMap")
+    bundle = tmp_path / "tiny"
+    make_random_bundle(bundle, size="tiny")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(ENV_PREFIX)}
+    env |= configmap["data"] | {
+        f"{ENV_PREFIX}BUNDLE": str(bundle),
+        f"{ENV_PREFIX}HOST": "127.0.0.1",
+        f"{ENV_PREFIX}HTTP_PORT": str(free_port()),
+        f"{ENV_PREFIX}GRPC_PORT": str(free_port()),
+    }
+    assert env[f"{ENV_PREFIX}DEVICE"] == "cuda"
+    (entry, *args) = one(stage(SERVE_DOCKERFILE, "serve"), "ENTRYPOINT").value
+    proc = subprocess.run([str(BIN / entry), *args], env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert "model failed to load: device cuda was asked for" in proc.stderr and "no usable CUDA GPU" in proc.stderr
