@@ -225,6 +225,8 @@ def run_gpu_benchmark(plan: Plan, device: str | None, data: Path, max_batch: int
         with _bundle_dir(source) as bundle:
             print(f"bench gpu: pipeline {name} on {chosen}", flush=True)
             report["pipeline"][name] = bench_pipeline(Pipeline.from_bundle(bundle, device=str(chosen)), plan)
+    if chosen.type == "cuda":
+        torch.cuda.empty_cache()  # hand the cached blocks back: the server of `bench serve` is another process
     print(f"bench gpu: serve at {', '.join(map(str, plan.serve_levels))} clients", flush=True)
     report["serve"] = bench_serve(plan, chosen.type, max_batch)
     print("bench gpu: train vae", flush=True)
