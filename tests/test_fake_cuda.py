@@ -29,3 +29,15 @@ def test_device_clean_code_runs_and_modules_move():
 def test_reading_data_is_refused():
     with fake_cuda(), pytest.raises(DataDependentOutputException):
         torch.ones(3, device="cuda").sum().item()
+
+
+def test_indexing_convolution_and_invert_run_and_still_check_devices():
+    conv = torch.nn.Conv1d(3, 5, kernel_size=3, padding=1)
+    with fake_cuda():
+        x = torch.ones(2, 3, 8, device="cuda")
+        assert x[:, 0].shape == (2, 8) and x[..., torch.tensor([0, 2])].shape == (2, 3, 2)
+        x[:, 0] = 1.0
+        assert (~(x > 0)).device.type == "cuda"
+        assert conv.to("cuda")(x).shape == (2, 5, 8)
+        with pytest.raises(FakeTensorDeviceMismatchError):
+            torch.nn.functional.conv1d(x, torch.ones(5, 3, 3))  # CPU weights on CUDA input
