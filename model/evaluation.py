@@ -61,7 +61,8 @@ from .metrics import (
     r_precision,
     skeleton_error_mm,
 )
-from .mro import SERVED_ROTATION_WEIGHT, motion_restoration, rotation_restoration, served_restoration
+from .mro import motion_restoration, rotation_restoration
+from .restoration import SERVED_ROTATION_WEIGHT, RestorationOptions, restore
 from .skeleton import JOINT_NAMES, Skeleton, resolve_skeleton
 from .sr_vae import SRVAE
 from .text_encoder import CachedTextEncoder, build_text_encoder
@@ -312,8 +313,8 @@ def _reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], d
             RESTORATIONS[1]: rotation_restoration(pred, lengths),
             RESTORATIONS[2]: motion_restoration(position_based, lengths),
         }
-        served = served_restoration(position_based, pred, lengths, [pred.shape[1]] * len(group), rotation_weight)
-        rows[RESTORATIONS[3]] = torch.stack(served)
+        served = RestorationOptions(rotation_weight=describe_rotation_weight(rotation_weight))
+        rows[RESTORATIONS[3]] = restore(pred, lengths, [pred.shape[1]] * len(group), served)
         for name, positions in rows.items():
             for k, i in enumerate(group):
                 out[name][i] = (positions[k], lengths[k])
@@ -557,9 +558,8 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
     if generator is None:
         from .pipeline import Pipeline
 
-        pipeline = Pipeline.from_bundle(
-            bundle, threads=threads, foot_pinning=foot_pinning, rotation_weight=rotation_weight
-        )
+        restoration = RestorationOptions(foot_pinning, describe_rotation_weight(rotation_weight))
+        pipeline = Pipeline.from_bundle(bundle, threads=threads, restoration=restoration)
         generator, model_id, max_frames = pipeline_generator(pipeline), pipeline.model_id, pipeline.max_frames
     train_emb = _train_embeddings(judge, data_dir)
     styles = StyleReader(judge, ds)

@@ -59,14 +59,13 @@ def skeleton_features(lengths: torch.Tensor) -> torch.Tensor:
     offsets = canonical_offsets(lengths)
     rest_pos = ANCESTORS.to(offsets) @ offsets
     topo = topology_features().to(lengths).expand(offsets.shape[:-1] + (4,))
-    return torch.cat(
-        (topo, offsets, lengths[..., None] * (torch.arange(NUM_JOINTS) > 0).to(lengths)[:, None], rest_pos), -1
-    )
+    is_bone = (torch.arange(NUM_JOINTS, device=lengths.device) > 0).to(lengths)  # (22,) 0 on the root
+    return torch.cat((topo, offsets, lengths[..., None] * is_bone[:, None], rest_pos), -1)
 
 
 def canonical_offsets(lengths: torch.Tensor) -> torch.Tensor:
     """(..., 22, 3) T-pose rest offsets for bone lengths (..., 22): the rig the rotation features refer to."""
-    offsets = torch.as_tensor(REST_DIRECTIONS, dtype=lengths.dtype) * lengths[..., None]
+    offsets = torch.as_tensor(REST_DIRECTIONS, dtype=lengths.dtype, device=lengths.device) * lengths[..., None]
     offsets[..., 0, :] = 0.0
     return offsets
 
@@ -74,13 +73,13 @@ def canonical_offsets(lengths: torch.Tensor) -> torch.Tensor:
 def _gaussian_smooth(x: torch.Tensor, sigma: float) -> torch.Tensor:
     """Gaussian filter along dim −2 of (..., T, C), edges repeated (scipy's mode='nearest', truncate=4)."""
     radius = int(4.0 * sigma + 0.5)
-    t = torch.arange(-radius, radius + 1, dtype=x.dtype)
+    t = torch.arange(-radius, radius + 1, dtype=x.dtype, device=x.device)
     kernel = torch.exp(-0.5 * (t / sigma) ** 2)
     kernel = kernel / kernel.sum()
     lead, (T, C) = x.shape[:-2], x.shape[-2:]
     flat = x.reshape(-1, T, C).transpose(1, 2).reshape(-1, 1, T)  # (N·C, 1, T)
     # repeat edges: pad with index clamping (works for any T, unlike F.pad for very short clips)
-    idx = torch.arange(-radius, T + radius).clamp(0, T - 1)
+    idx = torch.arange(-radius, T + radius, device=x.device).clamp(0, T - 1)
     out = F.conv1d(flat[..., idx], kernel.view(1, 1, -1))
     return out.reshape(-1, C, T).transpose(1, 2).reshape(*lead, T, C)
 

@@ -44,9 +44,10 @@ def quat_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     v = v / v.norm(dim=-1, keepdim=True).clamp_min(EPS)
     w = 1.0 + (u * v).sum(-1, keepdim=True)
     axis = torch.cross(u, v, dim=-1)
-    # Opposite vectors: rotate by π about any axis orthogonal to u.
+    # Opposite vectors: rotate by π about any axis orthogonal to u. On the CPU the check is read on the host to
+    # skip this when no pair is opposite; elsewhere that read would be a sync, so the device selects.
     opposite = w.squeeze(-1) < 1e-6
-    if opposite.any():
+    if u.device.type != "cpu" or bool(opposite.any()):
         ortho = torch.cross(u, u.new_tensor([1.0, 0.0, 0.0]).expand_as(u), dim=-1)
         ortho = torch.where(
             ortho.norm(dim=-1, keepdim=True) < 1e-6,
@@ -192,7 +193,7 @@ def solve_rotations(positions: torch.Tensor, offsets: torch.Tensor) -> torch.Ten
     several children (pelvis, spine3): the best-fitting rotation of all child directions (Kabsch). Leaves
     keep their parent's orientation (identity local rotation).
     """
-    offsets = offsets.to(positions.dtype).expand(positions.shape[:-2] + (NUM_JOINTS, 3))
+    offsets = offsets.to(positions).expand(positions.shape[:-2] + (NUM_JOINTS, 3))
     rest_dir = offsets / offsets.norm(dim=-1, keepdim=True).clamp_min(EPS)
     identity = positions.new_zeros(positions.shape[:-2] + (4,))
     identity[..., 0] = 1.0

@@ -7,7 +7,8 @@ Paper §3.4, one batched function for the CLI and the service:
     masked transformer: all-[MASK] (B, N) → `steps` rounds of CFG logits → sample → keep the confident
     residual transformer: layers 1..Q−1, one CFG pass each                        → indices (B, N, Q)
     SR-VAE decoder with each request's own skeleton features → (B, 4N, 22, 21) normalised features
-    denormalise → joint positions (RIC) → MRO with the skeleton's bone lengths → crop → foot pinning (leg IK)
+    denormalise → restoration.restore: joint positions (RIC) → MRO with the skeleton's bone lengths → floor
+    contact → foot pinning (leg IK) → crop
 
 CFG is one forward over [conditional; unconditional] rows (conditional only when every scale in the batch is
 1). Every random draw of request i comes from its own `torch.Generator` (seeded by the request), with shapes
@@ -34,9 +35,9 @@ import torch
 
 from .bundle import Bundle, BundleError, load_bundle
 from .config import dataclass_from_dict
-from .features import positions_from_features, skeleton_features
+from .features import skeleton_features
 from .mask_transformer import cosine_schedule
-from .mro import SERVED_ROTATION_WEIGHT, served_restoration
+from .restoration import RestorationOptions, restoration_from_dict, restore
 from .skeleton import NUM_JOINTS, Skeleton
 from .text_encoder import pad_words
 
@@ -47,7 +48,7 @@ MAX_TEXT_CHARS = 1000
 MAX_STEPS = 50
 MAX_GUIDANCE = 50.0
 MAX_SEED = 2**63 - 1
-STAGES = ("text", "length", "mask", "residual", "decode", "mro")
+STAGES = ("text", "length", "mask", "residual", "decode", "restore")
 
 
 @dataclass
@@ -85,7 +86,7 @@ class GenerationRequest:
 
 @dataclass
 class GenerationResult:
-    """Motion on the request's skeleton after MRO. positions: (T, 22, 3) float32 metres at 20 fps, bone lengths
+    """Motion on the request's skeleton after the restoration. positions: (T, 22, 3) float32 metres at 20 fps, bone lengths
     exactly the skeleton's; features: (T, 22, 21) float32 denormalised decoder features (rotations etc.)."""
 
     positions: np.ndarray
@@ -188,6 +189,14 @@ def bundle_sampling(bundle: Bundle) -> SamplingOptions:
         raise BundleError(f"bundle {bundle.model_id}: bad sampling defaults: {exc}") from exc
 
 
+def bundle_restoration(bundle: Bundle) -> RestorationOptions:
+    """The bundle's restoration options: bundle.json "restoration" (any subset of the fields), else the defaults."""
+    try:
+        return restoration_from_dict(bundle.manifest.get("restoration", {}))
+    except ValueError as exc:
+        raise BundleError(f"bundle {bundle.model_id}: bad restoration options: {exc}") from exc
+
+
 def pick_device(device: str | torch.device | None = None) -> torch.device:
     """The given device, else CUDA, else Apple MPS, else CPU."""
     if device is not None:
@@ -261,7 +270,7 @@ class _Batch:
         self.tokens: list[int] = []
         self.ids = torch.empty(0, dtype=torch.long)  # (B, N, Q) after the token stages
         self.features: list[torch.Tensor] = []  # per row (frames, 22, 21), denormalised
-        self.positions: list[torch.Tensor] = []  # per row (frames, 22, 3), after MRO
+        self.positions: list[torch.Tensor] = []  # per row (frames, 22, 3), restored
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -297,16 +306,13 @@ class _Batch:
 
 class Pipeline:
     """Loaded model bundle + the batched generation function. Build with `Pipeline.from_bundle`.
-    Restoration is `mro.restore`: MRO on bone directions mixed with the rotation-based restoration's
-    (`rotation_weight`, default `mro.SERVED_ROTATION_WEIGHT`), then the feet back on the floor where the decoder
-    had them.
-    foot_pinning (on by default) then holds each planted foot still with leg IK (`foot_contact.pin_feet`)."""
+    restoration: how decoded motion is put on the requested skeleton (`restoration.RestorationOptions`);
+    None: the bundle's (bundle.json "restoration", else the defaults)."""
 
     def __init__(self, bundle: Bundle, device: str | torch.device | None = None, threads: int | None = None,
-                 foot_pinning: bool = True, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT):  # fmt: skip
+                 restoration: RestorationOptions | None = None):  # fmt: skip
         self.device = pick_device(device)
-        self.foot_pinning = foot_pinning
-        self.rotation_weight = rotation_weight
+        self.restoration = restoration if restoration is not None else bundle_restoration(bundle)
         self.threads = configure_threads(threads) if self.device.type == "cpu" else torch.get_num_threads()
         self.bundle = bundle
         for module in (bundle.vae, bundle.mask, bundle.residual, bundle.length):
@@ -316,14 +322,20 @@ class Pipeline:
         self.model_id = bundle.model_id
         self.sampling = bundle_sampling(bundle)  # what a request without options gets
         self.max_frames = min(bundle.max_frames, round(MAX_DURATION_S * FPS))
-        # bfloat16 for the transformers where the GPU has it; the decoder and MRO stay float32.
-        self.autocast = self.device.type == "cuda" and torch.cuda.is_bf16_supported()
+        # Precision on CUDA: bfloat16 autocast for the two transformers only where the GPU has bf16 natively
+        # (emulated bf16, T4 and older, is slower than float32); the decoder and the restoration run in float32.
+        # TF32 matmuls stay off (PyTorch's default, set here so that nothing else in the process turns them on):
+        # MRO's exact bone lengths are matrix products, which TF32's 10-bit mantissa would leave ~1e-3 off.
+        # cuDNN convolutions (the decoder, the pinned feet's smoothing) keep PyTorch's default, TF32 allowed.
+        self.autocast = self.device.type == "cuda" and torch.cuda.is_bf16_supported(including_emulation=False)
+        if self.device.type == "cuda":
+            torch.backends.cuda.matmul.allow_tf32 = False
 
     @classmethod
     def from_bundle(cls, path: str | Path, device: str | None = None, threads: int | None = None,
-                    foot_pinning: bool = True, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> Pipeline:  # fmt: skip
+                    restoration: RestorationOptions | None = None) -> Pipeline:  # fmt: skip
         return cls(load_bundle(path, device=pick_device(device)), device=device, threads=threads,
-                   foot_pinning=foot_pinning, rotation_weight=rotation_weight)  # fmt: skip
+                   restoration=restoration)  # fmt: skip
 
     def generate(
         self,
@@ -477,14 +489,12 @@ class Pipeline:
             for g, k in enumerate(group):
                 batch.features[k] = out[g, : batch.frames[k]]
 
-    def _mro_stage(self, batch: _Batch) -> None:
-        """Joint positions from the features, `mro.restore` (MRO to the exact bone lengths on directions mixed
-        with the rotation-based restoration's, the feet back on the floor), then foot pinning (leg IK; lengths stay
-        exact). `restore` is vectorised over the batch, each clip padded in time with its last frame, and sees
-        each clip's real frames; pinning runs on each clip's own frames, so the padding never reaches them."""
+    def _restore_stage(self, batch: _Batch) -> None:
+        """`restoration.restore` on the whole batch (MRO to the exact bone lengths, floor contact, foot pinning),
+        each clip padded in time with its last frame and masked by its real frame count, then cropped."""
         longest = max(batch.frames)
         padded = torch.zeros((len(batch), longest) + batch.features[0].shape[1:], device=self.device)
         for k, f in enumerate(batch.features):
             padded[k, : f.shape[0]], padded[k, f.shape[0] :] = f, f[-1]
-        batch.positions = served_restoration(positions_from_features(padded), padded, batch.bone_lengths,
-                                             batch.frames, self.rotation_weight, self.foot_pinning)  # fmt: skip
+        positions = restore(padded, batch.bone_lengths, batch.frames, self.restoration)  # (B, T, 22, 3)
+        batch.positions = [positions[k, :f] for k, f in enumerate(batch.frames)]

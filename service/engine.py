@@ -33,6 +33,7 @@ from omniskel.model.pipeline import (
     RequestError,
     SamplingOptions,
 )
+from omniskel.model.restoration import restoration_from_dict
 from omniskel.model.skeleton import presets
 
 from . import errors
@@ -63,8 +64,9 @@ class PipelineLike(Protocol):
 def load_pipeline(settings: Settings) -> PipelineLike:
     """The configured bundle, loaded on the configured device (blocking: call it off the event loop)."""
     device = None if settings.device == "auto" else settings.device
+    restoration = restoration_from_dict(settings.restoration) if settings.restoration is not None else None
     return Pipeline.from_bundle(settings.resolve_bundle(), device=device, threads=settings.threads or None,
-                                foot_pinning=settings.foot_pinning)  # fmt: skip
+                                restoration=restoration)  # fmt: skip
 
 
 def _is_oom(exc: BaseException) -> bool:

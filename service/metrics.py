@@ -64,7 +64,7 @@ class Metrics:
         )
         self.stage_duration = Histogram(
             "omniskel_stage_duration_seconds",
-            "Per-stage time of a batch (text, mask, residual, decode, mro) and of one export.",
+            "Per-stage time of a batch (text, mask, residual, decode, restore) and of one export.",
             ["stage"],
             buckets=LATENCY_BUCKETS,
             registry=r,

@@ -116,7 +116,7 @@ class JobCreated(BaseModel):
 class JobStatus(BaseModel):
     id: str
     status: str = Field(description="queued, running, done, failed or cancelled.")
-    stage: str = Field(description="Current stage: queued, text, mask, residual, decode, mro, export.")
+    stage: str = Field(description="Current stage: queued, text, mask, residual, decode, restore, export.")
     progress: float = Field(ge=0, le=1)
     created_at: float
     finished_at: float | None

@@ -81,7 +81,7 @@ class Runtime:
                 "max_queue": s.max_queue,
             },
             "limits": {"max_body_bytes": s.max_body_bytes, "default_deadline_s": s.default_deadline_s},
-            "restoration": {"foot_pinning": s.foot_pinning},
+            "restoration": s.restoration,  # None: the bundle's (bundle.json "restoration")
             "auth": bool(self.api_keys),
             "engine": self.engine.snapshot(),
         }

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -61,8 +61,10 @@ class Settings(BaseSettings):
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="auto = cuda when available, else cpu.")
     threads: int = Field(0, ge=0, description="torch intra-op threads; 0 = torch's default.")
     warmup: bool = Field(True, description="Run one real generation per length bucket before reporting ready.")
-    foot_pinning: bool = Field(
-        True, description="Hold planted feet still with leg IK after MRO (foot_contact.pin_feet)."
+    restoration: dict[str, Any] | None = Field(
+        None,
+        description='Served restoration options as JSON, any of {"foot_pinning": bool, "rotation_weight": number or '
+        '{bone: number}} (model/restoration.py RestorationOptions); unset = the bundle\'s (bundle.json "restoration").',
     )
 
     # batching and admission
@@ -95,6 +97,15 @@ class Settings(BaseSettings):
     @classmethod
     def _lists(cls, value: object) -> object:
         return _split_csv(value)
+
+    @field_validator("restoration")
+    @classmethod
+    def _restoration(cls, value: dict[str, Any] | None) -> dict[str, Any] | None:
+        if value is not None:  # imported only when set: the healthcheck reads these settings and needs no torch
+            from omniskel.model.restoration import restoration_from_dict
+
+            restoration_from_dict(value)
+        return value
 
     @field_validator("log_level", mode="before")
     @classmethod

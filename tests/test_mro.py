@@ -13,7 +13,7 @@ from omniskel.model.dataset.loader import SkeleMotion
 from omniskel.model.features import motion_features, positions_from_features
 from omniskel.model.kinematics import bone_vectors, rebuild_from_directions
 from omniskel.model.metrics import mpjpe, skeleton_error_mm
-from omniskel.model.mro import DEGENERATE_EPS, motion_restoration, restore, rotation_restoration
+from omniskel.model.mro import DEGENERATE_EPS, motion_restoration, rotation_restoration
 from omniskel.model.skeleton import BONE_NAMES, PARENTS, REST_DIRECTIONS, presets, resolve_skeleton
 
 PRESET_NAMES = sorted(presets())
@@ -203,26 +203,6 @@ def test_benchmark_runs_and_reports():
     assert 0 < report["min_ms"] <= report["median_ms"] <= report["max_ms"]
 
 
-def test_served_restore_exact_lengths_feet_on_the_floor_and_padding_never_leaks():
-    """mro.restore on a noisy pose sequence whose feet touch the floor: exact bone lengths, the lowest foot back
-    on the floor, and a clip padded with garbage frames restores its real frames exactly as the clip alone."""
-    from omniskel.model.skeleton import FOOT_JOINTS
-
-    torch.manual_seed(0)
-    lengths = torch.from_numpy(presets()["default"].bone_lengths).float()
-    rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths * 1.1, torch.tensor([0, 0.9, 0]))
-    sway = 0.1 * torch.sin(torch.linspace(0, 6, 40))[:, None, None] * torch.tensor([1.0, 0.0, 0.0])
-    noisy = (rest + sway + 0.01 * torch.randn(40, 22, 3))[None]  # (1, 40, 22, 3), legs 10 % too long
-    noisy[..., 1] -= noisy[..., list(FOOT_JOINTS), 1].amin(-1, keepdim=True)  # lowest foot on the floor
-    served = restore(noisy, lengths[None])
-    bones = bone_vectors(served).norm(dim=-1)[..., 1:]
-    assert torch.allclose(bones, lengths[1:].expand_as(bones), atol=1e-5)
-    gap = noisy[..., list(FOOT_JOINTS), 1].amin(-1) - served[..., list(FOOT_JOINTS), 1].amin(-1)
-    assert float(gap.median().abs()) < 1e-6 and float(motion_restoration(noisy, lengths[None])[..., 1].min()) > 0.02
-    padded = torch.cat([noisy, torch.full((1, 10, 22, 3), 5.0)], dim=1)
-    assert torch.allclose(restore(padded, lengths[None], frames=[40])[:, :40], served, atol=1e-6)
-
-
 def test_rotation_restoration_rebuilds_real_motion(tiny_dataset):
     """On real features the rotation-based restoration gives back the motion (mm-level) with exact bones."""
     ds = SkeleMotion(tiny_dataset, "test")
@@ -235,78 +215,3 @@ def test_rotation_restoration_rebuilds_real_motion(tiny_dataset):
         assert float(skeleton_error_mm(restored, lengths)) < 1e-6
         # the root rotation's facing-frame encoding is undone: a wrong heading would move every joint
         assert float((restored - positions_from_features(features)).norm(dim=-1).max()) < 0.02
-
-
-@pytest.mark.parametrize("weight", ["served", 0.5])
-def test_rotation_bone_vectors_are_the_rotation_based_restorations_bones(tiny_dataset, weight):
-    """The served restoration's partial forward kinematics gives exactly the bone vectors of the full
-    rotation-based restoration on the bones it mixes in, and zero on the rest."""
-    from omniskel.model.mro import SERVED_ROTATION_WEIGHT, rotation_bone_vectors
-
-    weight = SERVED_ROTATION_WEIGHT if weight == "served" else weight
-    ds = SkeleMotion(tiny_dataset, "test")
-    positions, lengths = ds.sequence(int(ds.sequences_of[0][-1]))
-    positions, lengths = torch.from_numpy(positions).double()[None], torch.from_numpy(lengths).double()[None]
-    features = motion_features(positions, lengths) + 0.05 * torch.randn(1, len(positions[0]) - 1, 22, 21).double()
-    full = bone_vectors(rotation_restoration(features, lengths))
-    partial = rotation_bone_vectors(features, lengths, weight)
-    mixed = torch.as_tensor(weight).expand(22) > 0
-    assert torch.allclose(partial[..., mixed, :], full[..., mixed, :], atol=1e-9)
-    assert not partial[..., ~mixed, :].any()
-
-
-def test_served_restore_blends_bone_directions_with_the_rotation_based_restoration():
-    """rotation_weight w mixes the two restorations' unit bone directions: w = 0 is plain `restore`, w = 1 takes
-    the rotation-based directions, w = ½ bisects them; bone lengths stay exact and the weight needs its input."""
-    torch.manual_seed(1)
-    lengths = torch.from_numpy(presets()["tall_adult"].bone_lengths).float()[None]
-    rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths[0], torch.tensor([0, 1.0, 0]))
-    predicted = (rest + 0.02 * torch.randn(30, 22, 3))[None]  # (1, 30, 22, 3)
-    rotated = motion_restoration((rest + 0.05 * torch.randn(30, 22, 3))[None], lengths)  # (1, 30, 22, 3)
-
-    def directions(p):
-        v = bone_vectors(p)[..., 1:, :]
-        return v / v.norm(dim=-1, keepdim=True)
-
-    assert torch.allclose(restore(predicted, lengths, rotation_bones=bone_vectors(rotated), rotation_weight=0.0),
-                          restore(predicted, lengths), atol=1e-6)  # fmt: skip
-    for w in (0.5, 1.0):
-        out = restore(predicted, lengths, rotation_bones=bone_vectors(rotated), rotation_weight=w)
-        bones = bone_vectors(out).norm(dim=-1)[..., 1:]
-        assert torch.allclose(bones, lengths[:, None, 1:].expand_as(bones), atol=1e-5)
-        to_rot = (directions(out) * directions(rotated)).sum(-1)
-        to_mro = (directions(out) * directions(motion_restoration(predicted, lengths))).sum(-1)
-        if w == 1.0:
-            assert float(to_rot.min()) > 1 - 1e-5
-        else:
-            assert torch.allclose(to_rot, to_mro, atol=1e-4)
-    with pytest.raises(ValueError, match="rotation-based bone vectors"):
-        restore(predicted, lengths, rotation_weight=0.5)
-
-
-def test_served_restore_takes_rotation_directions_on_the_torso_bones_only():
-    """SERVED_ROTATION_WEIGHT: the torso and girdle bones take the rotation-based directions, every limb bone
-    keeps MRO's, and all lengths stay exact. Unknown bone names are refused."""
-    from omniskel.model.mro import ROTATION_DIRECTION_BONES, SERVED_ROTATION_WEIGHT, bone_weights
-    from omniskel.model.skeleton import JOINT_NAMES
-
-    torch.manual_seed(2)
-    lengths = torch.from_numpy(presets()["child"].bone_lengths).float()[None]
-    rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths[0], torch.tensor([0, 0.6, 0]))
-    predicted = (rest + 0.02 * torch.randn(20, 22, 3))[None]
-    rotated = motion_restoration((rest + 0.05 * torch.randn(20, 22, 3))[None], lengths)
-    out = restore(predicted, lengths, rotation_bones=bone_vectors(rotated), rotation_weight=SERVED_ROTATION_WEIGHT)
-
-    def directions(p):
-        v = bone_vectors(p)
-        return v / v.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-
-    to_rot = (directions(out) * directions(rotated)).sum(-1)  # (1, 20, 22)
-    to_mro = (directions(out) * directions(motion_restoration(predicted, lengths))).sum(-1)
-    for j, name in enumerate(JOINT_NAMES[1:], start=1):
-        agree = to_rot if name in ROTATION_DIRECTION_BONES else to_mro
-        assert float(agree[..., j].min()) > 1 - 1e-5, name
-    bones = bone_vectors(out).norm(dim=-1)[..., 1:]
-    assert torch.allclose(bones, lengths[:, None, 1:].expand_as(bones), atol=1e-5)
-    with pytest.raises(ValueError, match="unknown bones: elbow"):
-        bone_weights(("elbow",))

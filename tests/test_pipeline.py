@@ -91,10 +91,10 @@ def test_feet_meet_the_floor_where_the_decoder_had_them(pipe):
 def test_restoration_with_rotation_based_directions_is_exact_and_batch_safe(pipe, weight):
     """Any share of rotation-based bone directions keeps the bone lengths exact, and a clip padded in a batch
     of longer ones restores as it does alone."""
-    from omniskel.model.mro import SERVED_ROTATION_WEIGHT
+    from omniskel.model.restoration import RestorationOptions
 
-    weight = SERVED_ROTATION_WEIGHT if weight == "served" else weight
-    blended = Pipeline(pipe.bundle, device="cpu", rotation_weight=weight)
+    options = RestorationOptions() if weight == "served" else RestorationOptions(rotation_weight=weight)
+    blended = Pipeline(pipe.bundle, device="cpu", restoration=options)
     reqs = [
         GenerationRequest("walk forward", s, d, 7 + i) for i, (s, d) in enumerate(zip(skeletons(), [0.5, 3.0, 9.8]))
     ]

@@ -59,7 +59,7 @@ def test_stream_reports_stages_then_the_result(tiny_server):
     events = list(stub_for(tiny_server).GenerateStream(proto_request(), timeout=60))
     stages = [e.progress.stage for e in events if e.HasField("progress")]
     assert stages[0] == "queued" and stages[-1] == "export"
-    assert {"text", "mask", "residual", "decode", "mro"} <= set(stages)
+    assert {"text", "mask", "residual", "decode", "restore"} <= set(stages)
     progress = [e.progress.progress for e in events if e.HasField("progress")]
     assert progress == sorted(progress)
     assert events[-1].HasField("result")

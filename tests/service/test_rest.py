@@ -33,7 +33,7 @@ def test_generate_returns_the_file_with_its_headers(tiny_server):
     assert r.headers["x-omniskel-model"].startswith("omniskel-tiny")
     assert r.headers["content-disposition"] == 'attachment; filename="omniskel-3.glb"'
     timing = dict(part.strip().split(";dur=") for part in r.headers["server-timing"].split(","))
-    assert {"queue", "text", "mask", "residual", "decode", "mro", "export", "total"} <= set(timing)
+    assert {"queue", "text", "mask", "residual", "decode", "restore", "export", "total"} <= set(timing)
     assert float(timing["total"]) >= float(timing["mask"])
 
 
@@ -175,7 +175,7 @@ def test_health_and_metrics(tiny_server):
     )
     assert any(s.labels["route"] == "/v1/generate" and s.labels["status"] == "422" for s in samples)
     stages = {s.labels["stage"] for s in families["omniskel_stage_duration_seconds"].samples if "stage" in s.labels}
-    assert {"mask", "mro", "export"} <= stages
+    assert {"mask", "restore", "export"} <= stages
     assert next(s.value for s in families["omniskel_ready"].samples) == 1.0
 
 

@@ -54,10 +54,15 @@ def test_contract_lists_every_field_and_probe():
     }
 
 
-def test_foot_pinning_is_a_served_knob(monkeypatch, tiny_bundle):
-    """OMNISKEL_FOOT_PINNING reaches the pipeline the engine loads (on unless set off)."""
+def test_restoration_options_are_a_served_knob(monkeypatch, tiny_bundle):
+    """OMNISKEL_RESTORATION (JSON) reaches the pipeline the engine loads; unset, the bundle's options apply (the
+    tiny bundle names none: foot pinning on). A bad option is refused when the settings are read."""
+    from omniskel.model.restoration import RestorationOptions
     from omniskel.service.engine import load_pipeline
 
-    assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).foot_pinning is True
-    monkeypatch.setenv("OMNISKEL_FOOT_PINNING", "false")
-    assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).foot_pinning is False
+    assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).restoration == RestorationOptions()
+    monkeypatch.setenv("OMNISKEL_RESTORATION", '{"foot_pinning": false}')
+    assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).restoration.foot_pinning is False
+    monkeypatch.setenv("OMNISKEL_RESTORATION", '{"foot_pinning": false, "rotation_weight": {"elbow": 1}}')
+    with pytest.raises(ValueError, match="unknown bones: elbow"):
+        Settings(bundle=tiny_bundle)

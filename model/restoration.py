@@ -1,0 +1,317 @@
+"""The served restoration: decoded features → joint positions on exactly the requested skeleton.
+
+What the service does after the SR-VAE decoder, for the pipeline's "restore" stage and Table 1's served row
+alike (`restore`), on a batch of clips padded in time, in three steps:
+
+1. MRO with rotation-based directions (`mixed_mro`). MRO (paper Algorithm 1, `mro.motion_restoration`) on the
+   positions recovered from the features, except that the bones of the torso and the two girdles
+   (`ROTATION_DIRECTION_BONES`) take their directions from the decoded rotations; MRO again makes every length
+   exact. A measured departure from the paper (see `ROTATION_DIRECTION_BONES`).
+2. Floor contact (`keep_floor_contact`). The decoder's root height and leg lengths err together (the bundled
+   SR-VAE on `test` windows decoded to other skeletons: root 4 cm too high, thighs 1–2 cm too long, so the
+   predicted feet still touch the floor); once MRO gives the legs their true lengths, the feet float, by 2 cm on
+   average with a spread of 12 cm from clip to clip. Each clip is shifted vertically by the median gap between
+   its lowest foot joint before and after MRO: one shift per clip adds no jitter and keeps lengths exact.
+3. Foot pinning (`pin_feet`, RestorationOptions.foot_pinning): planted feet held still by moving only the legs.
+   The SR-VAE decodes a contact label for each foot joint (feature channel 20 on ankles and toes, 1 = planted
+   during the step t → t+1). The small bundled decoder's stance feet keep sliding at 0.5–1 m/s (its locomotion
+   skates in ~90 % of frames, the real clips' in 11–28 %). In each contact run an ankle or toe is held at the
+   run's mean position in the floor plane, easing in and out over `PIN_BLEND_FRAMES` (smoothstep); the held path
+   is smoothed (`PIN_SMOOTH_FRAMES`, a Gaussian) and the leg reaches it by two-bone IK from the hip, with the
+   knee bent in its old plane and the foot turned to its toe. The root and everything above the hips keep their
+   path, so locomotion keeps its travel, and every bone keeps its length. A contact label on a foot higher than
+   `MAX_PLANTED_HEIGHT_M` is ignored. An earlier version shifted the whole body instead; it cut skating only to
+   0.58 on locomotion and, by stopping the body, turned walks into standing motions for the evaluator.
+
+No temporal filter on the whole body: on an earlier bundle (trained with a velocity term) a σ = 1 frame Gaussian
+took the generated jitter to half the real motions' (30.8 against 59.1 m/s³) and lowered R-precision (issue 7).
+
+Every step runs on the whole batch at once with fixed shapes: a clip's real frame count is a mask, never a crop,
+and nothing reads a device tensor on the host, so the chain runs on any device without syncs (checked on a fake
+CUDA device by tests/test_restoration.py). Each clip restores exactly as it does alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+
+from .config import dataclass_from_dict
+from .features import CONTACT, ROOT, ROT, canonical_offsets, positions_from_features, recover_root
+from .kinematics import ANCESTORS, bone_vectors, matrix_to_quat, quat_conj, quat_mul, quat_rotate, rot6d_to_matrix
+from .mro import motion_restoration
+from .skeleton import BONE_NAMES, FOOT_JOINTS, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS
+
+# These bones take their directions from the decoded rotations, the rest from the decoded positions (MRO). They
+# are the short bones of the torso and the two girdles: a few centimetres of position error turns a 5–16 cm bone
+# by tens of degrees, and MRO carries that down every limb. On train windows of the bundled SR-VAE (runs of
+# 2026-12-16) this kept the action on the asymmetric preset 0.25 → 0.93 and on the child 0.51 → 0.94 at the same
+# skating; rotation-based limbs instead slide (skating 0.25 → 0.40).
+ROTATION_DIRECTION_BONES = ("left_hip", "right_hip", "spine1", "spine2", "spine3", "neck", "head", "left_collar",
+                            "right_collar", "left_shoulder", "right_shoulder")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class RestorationOptions:
+    """How the served restoration runs. A bundle may name its own (bundle.json "restoration"; absent: these
+    defaults), and the service may replace them (Settings.restoration).
+
+    foot_pinning: hold planted feet still with leg IK (step 3 of the module docstring).
+    rotation_weight: each bone's share w of the rotation-based direction, (1 − w)·MRO + w·rotation-based:
+        {bone name: w} (bones left out: 0), or one number for every bone; each w in [0, 1].
+    """
+
+    foot_pinning: bool = True
+    rotation_weight: float | dict[str, float] = field(
+        default_factory=lambda: dict.fromkeys(ROTATION_DIRECTION_BONES, 1.0)
+    )
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.foot_pinning, bool):
+            raise ValueError("foot_pinning must be true or false")
+        given = self.rotation_weight if isinstance(self.rotation_weight, dict) else {"every bone": self.rotation_weight}
+        unknown = sorted(set(given) - set(BONE_NAMES) - {"every bone"})
+        if unknown:
+            raise ValueError(f"unknown bones: {', '.join(unknown)}; bones are: {', '.join(BONE_NAMES)}")
+        bad = [f"{b} {w!r}" for b, w in given.items() if isinstance(w, bool) or not isinstance(w, (int, float))
+               or not 0 <= w <= 1]  # fmt: skip
+        if bad:
+            raise ValueError(f"rotation_weight must lie in [0, 1]: {', '.join(bad)}")
+
+    def rotated_bones(self) -> list[int]:
+        """The bones (child joint indices) with a rotation weight above 0: those `rotation_bone_vectors` needs."""
+        weight = self.rotation_weight
+        if not isinstance(weight, dict):
+            return list(range(1, NUM_JOINTS)) if weight > 0 else []
+        return [JOINT_INDEX[name] for name in BONE_NAMES if weight.get(name, 0) > 0]
+
+    def bone_weights(self) -> torch.Tensor:
+        """(22,) rotation weight per bone, indexed by the bone's child joint (entry 0, the root: 0)."""
+        if not isinstance(self.rotation_weight, dict):
+            return torch.full((NUM_JOINTS,), float(self.rotation_weight))
+        return torch.tensor([float(self.rotation_weight.get(name, 0.0)) for name in JOINT_NAMES])
+
+
+def restoration_from_dict(given: dict[str, Any]) -> RestorationOptions:
+    """RestorationOptions from any subset of its fields (a bundle's or the settings' JSON; the rest: defaults);
+    ValueError naming what is wrong."""
+    try:
+        return dataclass_from_dict(RestorationOptions, given, "restoration")
+    except TypeError as exc:  # not a mapping of fields
+        raise ValueError(f"restoration options must be a JSON object of fields: {exc}") from exc
+
+
+SERVED_ROTATION_WEIGHT = RestorationOptions().bone_weights()  # (22,) the default weights as a tensor (evaluation)
+
+
+def restore(features: torch.Tensor, lengths: torch.Tensor, frames: list[int],
+            options: RestorationOptions = RestorationOptions()) -> torch.Tensor:  # fmt: skip
+    """The served restoration of a batch: denormalised decoder features (B, T, 22, 21), each clip padded in time
+    (with its last frame), bone lengths (B, 22), each clip's real frame count → positions (B, T, 22, 3) with
+    every bone exactly its length. Frames past a clip's real count are padding: crop them."""
+    predicted = positions_from_features(features)  # (B, T, 22, 3)
+    bones = options.rotated_bones()
+    if bones:
+        rotation_bones = rotation_bone_vectors(features, lengths, bones)
+        positions = mixed_mro(predicted, lengths, rotation_bones, options.bone_weights())
+    else:
+        positions = mixed_mro(predicted, lengths)
+    positions = keep_floor_contact(positions, predicted, frames)
+    if options.foot_pinning:
+        positions = pin_feet(positions, features, lengths, frames)
+    return positions
+
+
+# ---- 1. MRO with rotation-based directions ----
+
+
+def rotation_bone_vectors(features: torch.Tensor, lengths: torch.Tensor, bones: list[int]) -> torch.Tensor:
+    """The bone vectors of `mro.rotation_restoration` (parent → child, (..., T, 22, 3)) on `bones` (child joint
+    indices, RestorationOptions.rotated_bones), zero on the rest. A bone is its parent's world rotation applied
+    to its rest offset, so forward kinematics runs over those parents' ancestors only: for the served weights,
+    7 of the 22 rotations and no positions."""
+    chain = {0}
+    for j in bones:
+        k = PARENTS[j]
+        while k > 0:
+            chain.add(k)
+            k = PARENTS[k]
+    chain = sorted(chain)  # a parent's index is below its child's (skeleton.PARENTS)
+    facing, _ = recover_root(features[..., 0, ROOT])  # (..., T, 4)
+    local = matrix_to_quat(rot6d_to_matrix(features[..., chain, ROT]))  # (..., T, C, 4)
+    world = {0: quat_mul(quat_conj(facing), local[..., 0, :])}  # the root's, stored relative to its facing
+    for i, j in enumerate(chain[1:], start=1):
+        world[j] = quat_mul(world[PARENTS[j]], local[..., i, :])
+    offsets = canonical_offsets(lengths.to(features))[..., None, :, :]  # (..., 1, 22, 3)
+    out = features.new_zeros(features.shape[:-1] + (3,))  # (..., T, 22, 3)
+    for j in bones:
+        out[..., j, :] = quat_rotate(world[PARENTS[j]], offsets[..., j, :].expand(out[..., j, :].shape))
+    return out
+
+
+def mixed_mro(predicted: torch.Tensor, lengths: torch.Tensor, rotation_bones: torch.Tensor | None = None,
+              rotation_weight: float | torch.Tensor | None = None) -> torch.Tensor:  # fmt: skip
+    """MRO of predicted positions (B, T, 22, 3) with `lengths` (B, 22); with rotation_bones (B, T, 22, 3), the
+    rotation-based restoration's bone vectors of the same clips (`rotation_bone_vectors`), and rotation_weight w
+    (a number, or (22,) per bone), the bone directions are mixed with them: every bone takes the direction of
+    (1 − w)·MRO + w·rotation-based (both have the target lengths, so their bone vectors mix as unit directions),
+    then MRO again makes the lengths exact."""
+    positions = motion_restoration(predicted, lengths)
+    if rotation_weight is None:
+        return positions
+    if rotation_bones is None:
+        raise ValueError("rotation_weight needs the rotation-based bone vectors of the same clips")
+    w = torch.as_tensor(rotation_weight, dtype=positions.dtype).to(positions.device)
+    w = w[:, None] if w.dim() == 1 else w  # (22, 1) per bone, or a number
+    bones = (1 - w) * bone_vectors(positions) + w * rotation_bones  # (B, T, 22, 3)
+    return motion_restoration(positions[..., :1, :] + ANCESTORS.to(bones) @ bones, lengths)
+
+
+# ---- 2. floor contact ----
+
+
+def keep_floor_contact(
+    restored: torch.Tensor, predicted: torch.Tensor, frames: list[int] | None = None
+) -> torch.Tensor:
+    """restored (..., T, 22, 3) after MRO, predicted (..., T, 22, 3) the decoder's positions before it → restored
+    shifted vertically, one offset per clip: the median over its real frames of (lowest predicted foot joint −
+    lowest restored foot joint). frames: each clip's real frame count when the batch (B, T, 22, 3) is padded in
+    time (None: all T frames are real)."""
+    feet = list(FOOT_JOINTS)
+    gap = predicted[..., feet, 1].amin(dim=-1) - restored[..., feet, 1].amin(dim=-1)  # (..., T)
+    count = torch.full(gap.shape[:-1], gap.shape[-1], device=gap.device)  # (...,) real frames per clip
+    if frames is not None:
+        count = torch.tensor(frames, device=gap.device)
+        padding = torch.arange(gap.shape[-1], device=gap.device) >= count[:, None]  # (B, T)
+        gap = gap.masked_fill(padding, torch.inf)  # sorted after every real frame
+    # torch.median's lower median, over the real frames only: the ((count − 1) // 2)-th smallest
+    lift = gap.sort(dim=-1).values.gather(-1, ((count - 1) // 2)[..., None])[..., 0]  # (...,)
+    shift = torch.zeros(restored.shape[:-3] + (1, 1, 3), dtype=restored.dtype, device=restored.device)
+    shift[..., 1] = lift[..., None, None]
+    return restored + shift
+
+
+# ---- 3. foot pinning: planted feet held by two-bone leg IK (the root keeps its path) ----
+
+CONTACT_PROBABILITY = 0.5  # the decoded contact channel estimates P(planted): its loss is a squared error
+MAX_PLANTED_HEIGHT_M = 0.15  # a foot joint above this height is never treated as planted
+LEGS = tuple(tuple(JOINT_INDEX[f"{side}_{j}"] for j in ("hip", "knee", "ankle", "foot")) for side in ("left", "right"))
+# Chosen on 96 generated `train` clips of the bundled model (runs of 2026-12-16; skating / jitter m/s³ / action
+# accuracy): no pinning 0.249 / 44.5 / 0.812; blend 3 σ 1: 0.058 / 55.7 / 0.802; blend 5 σ 2: 0.039 / 53.3 /
+# 0.844; blend 5 σ 3: 0.044 / 51.3 / 0.823 (runs held the median; the mean, as now, gave 0.039 / 53.4 / 0.823).
+# A longer blend holds the feet longer, a wider σ adds less jerk.
+PIN_BLEND_FRAMES = 5  # frames over which a pin eases in before a contact and out after it
+PIN_SMOOTH_FRAMES = 2.0  # σ of the Gaussian on the held paths
+
+
+def pin_feet(positions: torch.Tensor, features: torch.Tensor, lengths: torch.Tensor, frames: list[int] | None = None,
+             max_height: float = MAX_PLANTED_HEIGHT_M, blend: int = PIN_BLEND_FRAMES,
+             smooth: float = PIN_SMOOTH_FRAMES) -> torch.Tensor:  # fmt: skip
+    """positions (B, T, 22, 3) after MRO, features (B, T, 22, 21) the denormalised decoder features, lengths
+    (B, 22), frames: each clip's real frame count (None: all T) → positions with each planted ankle and toe held
+    in place in the floor plane, by moving only the legs: two-bone IK from the hip to the ankle, then the foot
+    turned to its toe. The root and everything above the hips keep their path; every bone keeps its length.
+
+    A joint is planted in a real frame where the decoder's contact label says so (> CONTACT_PROBABILITY) and it
+    is below `max_height`; it is held at the mean of each contact run, easing in and out over `blend` frames, and
+    the held path is smoothed by a Gaussian of σ = `smooth` frames."""
+    batch, length = positions.shape[:2]
+    frames = frames if frames is not None else [length] * batch
+    real = torch.arange(length, device=positions.device) < torch.tensor(frames, device=positions.device)[:, None]
+    planted = (features[..., CONTACT.start] > CONTACT_PROBABILITY) & (positions[..., 1] < max_height)
+    planted = planted & real[..., None]  # (B, T, 22)
+    lengths = lengths.to(positions)[:, None, :, None]  # (B, 1, 22, 1)
+    hip, knee, ankle, toe = (list(j) for j in zip(*LEGS))  # joint lists, one entry per leg
+    ankle_target = _pinned_paths(positions[:, :, ankle], planted[:, :, ankle], blend)  # (B, T, 2, 3)
+    ankle_target = smooth_in_time(ankle_target.reshape(batch, length, -1), smooth, frames).view(ankle_target.shape)
+    new_knee, new_ankle = _two_bone_ik(positions[:, :, hip], positions[:, :, knee], positions[:, :, ankle],
+                                       ankle_target, lengths[:, :, knee], lengths[:, :, ankle])  # fmt: skip
+    toe_target = _pinned_paths(positions[:, :, toe] + new_ankle - positions[:, :, ankle], planted[:, :, toe], blend)
+    foot = toe_target - new_ankle
+    new_toe = new_ankle + lengths[:, :, toe] * foot / foot.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    # a leg with nothing to hold in its clip stays exactly as it is
+    held = (planted[:, :, ankle] | planted[:, :, toe]).any(dim=1)  # (B, 2)
+    moved = knee + ankle + toe  # (6,) knees, ankles, toes; leg l is every second entry from l
+    out = positions.clone()
+    out[:, :, moved] = torch.where(held.repeat(1, 3)[:, None, :, None], torch.cat((new_knee, new_ankle, new_toe), 2),
+                                   positions[:, :, moved])  # fmt: skip
+    return out
+
+
+def _pinned_paths(joints: torch.Tensor, planted: torch.Tensor, blend: int) -> torch.Tensor:
+    """joints (B, T, J, 3), planted (B, T, J) bool → the same paths, each held in the floor plane at the mean of
+    its contact run inside a run and eased (smoothstep) to its own path over `blend` frames outside; heights kept.
+    Padded frames must not be planted."""
+    batch, frames, num = planted.shape
+    t = torch.arange(frames, device=planted.device)[:, None].expand(planted.shape)  # (B, T, J)
+    last = torch.where(planted, t, -frames).cummax(dim=1).values  # last planted frame ≤ t (far away if none)
+    following = torch.where(planted, t, 2 * frames).flip(1).cummin(dim=1).values.flip(1)  # first planted ≥ t
+    nearest = torch.where(t - last <= following - t, last, following).clamp(0, frames - 1)  # (B, T, J)
+    distance = torch.minimum(t - last, following - t)
+    ramp = torch.clamp(1 - distance / (blend + 1), min=0)
+    weight = (ramp * ramp * (3 - 2 * ramp)).to(joints)[..., None]  # (B, T, J, 1); smoothstep: no velocity jump
+    starts = planted & ~torch.cat((torch.zeros_like(planted[:, :1]), planted[:, :-1]), dim=1)  # a run's first frame
+    run = torch.cumsum(starts, dim=1) - 1  # (B, T, J) index of the run so far, per joint; −1 before the first
+    runs = (frames + 1) // 2  # the most runs T frames can hold (each run but the last ends before a free frame)
+    first_slot = runs * torch.arange(batch * num, device=planted.device).view(batch, 1, num)  # slots of (b, j)
+    slot = (run.clamp_min(0) + first_slot).reshape(-1)  # (B·T·J,) every frame's slot; unplanted ones add 0
+    mass = planted.to(joints.dtype)  # (B, T, J) 1 where planted: a multiplier instead of a boolean compaction
+    sums = joints.new_zeros(batch * num * runs, 2).index_add_(
+        0, slot, (joints[..., [0, 2]] * mass[..., None]).view(-1, 2)
+    )
+    counts = joints.new_zeros(batch * num * runs).index_add_(0, slot, mass.view(-1))
+    anchors = sums / counts.clamp_min(1)[:, None]  # (slots, 2) mean xz of each run
+    source = run.gather(1, nearest).clamp_min(0) + first_slot  # (B, T, J) slot of the nearest run
+    out = joints.clone()
+    out[..., [0, 2]] = weight * anchors[source] + (1 - weight) * joints[..., [0, 2]]
+    return out
+
+
+def smooth_in_time(x: torch.Tensor, sigma: float, frames: list[int] | None = None) -> torch.Tensor:
+    """x (B, T, C) filtered along T by a Gaussian of `sigma` frames; sigma 0: unchanged. frames: each clip's real
+    frame count (None: all T); a clip's ends are extended by point reflection (2·x_end − mirrored x) at its own
+    last real frame, which keeps a steady drift going: a foot held to the clip's end stays held. The radius
+    (3σ) is capped by the shortest clip."""
+    batch, length = x.shape[:2]
+    frames = frames if frames is not None else [length] * batch
+    radius = min(int(3 * sigma + 0.5), min(frames) - 1)
+    if sigma <= 0 or radius < 1:
+        return x
+    # frame read by each of the T + 2r extended positions s: s itself inside the clip, mirrored outside it
+    s = torch.arange(-radius, length + radius, device=x.device)  # (T + 2r,)
+    last = torch.tensor(frames, device=x.device)[:, None] - 1  # (B, 1)
+    head, tail = s < 0, s > last  # (T + 2r,), (B, T + 2r)
+    mirror = torch.where(head, -s, torch.where(tail, 2 * last - s, s)).clamp(0, length - 1)  # (B, T + 2r)
+    end = torch.where(head, 0, last).expand(mirror.shape)  # the clip end a position reflects at
+    inside = x.gather(1, mirror[..., None].expand(-1, -1, x.shape[-1]))  # (B, T + 2r, C)
+    ends = x.gather(1, end[..., None].expand(-1, -1, x.shape[-1]))
+    extended = torch.where((head | tail)[..., None], 2 * ends - inside, inside)  # (B, T + 2r, C)
+    taps = torch.arange(-radius, radius + 1, dtype=x.dtype, device=x.device)
+    kernel = torch.exp(-0.5 * (taps / sigma) ** 2)
+    kernel = (kernel / kernel.sum()).repeat(x.shape[-1], 1, 1)  # (C, 1, 2r + 1), one filter per channel
+    out = torch.nn.functional.conv1d(extended.transpose(1, 2), kernel, groups=x.shape[-1])  # (B, C, T)
+    return out.transpose(1, 2)
+
+
+def _two_bone_ik(hip: torch.Tensor, knee: torch.Tensor, ankle: torch.Tensor, target: torch.Tensor,
+                 thigh: torch.Tensor, shin: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    """New (knee, ankle), each (..., 3), with the hip fixed, the ankle as close to `target` as the leg reaches,
+    both bone lengths exact and the knee bent in the plane of its old bend. thigh, shin: (..., 1) lengths."""
+    reach = target - hip
+    u = reach / reach.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    d = torch.maximum(
+        torch.minimum(reach.norm(dim=-1, keepdim=True), (thigh + shin) * (1 - 1e-6)), (thigh - shin).abs() + 1e-6
+    )
+    old = knee - hip
+    old_axis = (ankle - hip) / (ankle - hip).norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    bend = old - (old * old_axis).sum(-1, keepdim=True) * old_axis  # the knee's offset from the old hip–ankle line
+    bend = bend - (bend * u).sum(-1, keepdim=True) * u
+    forward = hip.new_tensor([0.0, 0.0, 1.0]).expand_as(bend)
+    forward = forward - (forward * u).sum(-1, keepdim=True) * u
+    bend = torch.where(bend.norm(dim=-1, keepdim=True) > 1e-6, bend, forward)
+    bend = bend / bend.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    along = (thigh**2 - shin**2 + d**2) / (2 * d)
+    out = (thigh**2 - along**2).clamp_min(0).sqrt()
+    return hip + u * along + bend * out, hip + u * d

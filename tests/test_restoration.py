@@ -1,0 +1,308 @@
+"""The served restoration (model/restoration.py): MRO with rotation-based torso directions keeps every length
+exact; floor contact is kept; planted feet stay put by moving the legs alone; a batch restores each clip exactly
+as it does alone; the options come from the bundle or the settings."""
+
+import json
+from types import SimpleNamespace
+
+import pytest
+import torch
+
+from omniskel.model.bundle import DEFAULT_BUNDLE, BundleError
+from omniskel.model.dataset.loader import SkeleMotion
+from omniskel.model.features import CONTACT, motion_features, positions_from_features
+from omniskel.model.kinematics import bone_vectors, rebuild_from_directions
+from omniskel.model.mro import motion_restoration, rotation_restoration
+from omniskel.model.pipeline import bundle_restoration
+from omniskel.model.restoration import (
+    PIN_BLEND_FRAMES,
+    PIN_SMOOTH_FRAMES,
+    ROTATION_DIRECTION_BONES,
+    SERVED_ROTATION_WEIGHT,
+    RestorationOptions,
+    keep_floor_contact,
+    mixed_mro,
+    pin_feet,
+    restoration_from_dict,
+    restore,
+    rotation_bone_vectors,
+    smooth_in_time,
+)
+from omniskel.model.skeleton import FOOT_JOINTS, JOINT_NAMES, REST_DIRECTIONS, presets
+
+LEFT_ANKLE, LEFT_FOOT = FOOT_JOINTS[0], FOOT_JOINTS[1]
+
+
+def sliding_clip(frames: int = 12) -> tuple[torch.Tensor, torch.Tensor]:
+    """A rigid random pose standing on the floor, gliding +x at 3 cm per frame; contact features all 0."""
+    torch.manual_seed(0)
+    pose = torch.randn(22, 3) * 0.3
+    pose[:, 1] = pose[:, 1] - pose[:, 1].min() + 0.02  # lowest joint 2 cm above the floor
+    pose[list(FOOT_JOINTS), 1] = 0.03  # feet on the floor
+    glide = torch.zeros(frames, 1, 3)
+    glide[:, 0, 0] = 0.03 * torch.arange(frames)
+    return pose + glide, torch.zeros(frames, 22, 21)
+
+
+def walking_clip(frames: int = 30, step: float = 0.03) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The default skeleton standing with knees slightly bent, gliding +x by `step` metres per frame (its feet
+    slide along); exact bone lengths; contact features all 0. Returns (positions (T, 22, 3), features, lengths)."""
+    lengths = torch.from_numpy(presets()["default"].bone_lengths).float()
+    directions = torch.as_tensor(REST_DIRECTIONS).float().clone()
+    for knee, ankle in ((4, 7), (5, 8)):  # thigh forward-down, shin back-down: a bent knee
+        directions[knee] = torch.nn.functional.normalize(torch.tensor([0.0, -1.0, 0.25]), dim=0)
+        directions[ankle] = torch.nn.functional.normalize(torch.tensor([0.0, -1.0, -0.25]), dim=0)
+    pose = rebuild_from_directions(directions, lengths, torch.zeros(3))
+    pose[:, 1] -= pose[list(FOOT_JOINTS), 1].min() - 0.01  # feet 1 cm above the floor
+    glide = torch.zeros(frames, 1, 3)
+    glide[:, 0, 0] = step * torch.arange(frames)
+    return pose + glide, torch.zeros(frames, 22, 21), lengths
+
+
+def pin_one(positions: torch.Tensor, features: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+    """pin_feet on one clip (T, 22, 3), as a batch of one."""
+    return pin_feet(positions[None], features[None], lengths[None])[0]
+
+
+def test_a_planted_foot_is_held_by_the_leg_alone():
+    """pin_feet: inside a contact run (past the ease-in) the left ankle and toe stay put in the floor plane
+    while the body glides on; only the left leg moves, and every bone keeps its length."""
+    positions, features, lengths = walking_clip(50, step=0.015)  # the leg reaches ±15 cm around the hold
+    features[15:35, [LEFT_ANKLE, LEFT_FOOT], CONTACT] = 1.0
+    pinned = pin_one(positions, features, lengths)
+    settle = int(3 * PIN_SMOOTH_FRAMES)  # the smoothed held path is flat once the kernel sees only the run
+    for joint in (LEFT_ANKLE, LEFT_FOOT):
+        held = pinned[15 + settle : 35 - settle, joint, [0, 2]]
+        assert (held - held[:1]).abs().max() < 1e-3, joint
+    assert (positions[15:35, LEFT_ANKLE, 0] - positions[15, LEFT_ANKLE, 0]).abs().max() > 0.25  # it slid before
+    left_leg = [4, 7, 10]  # knee, ankle, toe: the hip stays
+    others = [j for j in range(22) if j not in left_leg]
+    assert torch.equal(pinned[:, others], positions[:, others])
+    before = 15 - PIN_BLEND_FRAMES - settle - 1  # frames the eased, smoothed pin never reaches
+    assert torch.allclose(pinned[:before], positions[:before], atol=1e-6)
+    bones = bone_vectors(pinned).norm(dim=-1)[:, 1:]
+    assert torch.allclose(bones, lengths[1:].expand_as(bones), atol=1e-5)
+
+
+def test_no_contact_or_a_lifted_foot_changes_nothing():
+    positions, features, lengths = walking_clip()
+    assert torch.equal(pin_one(positions, features, lengths), positions)
+    features[:, LEFT_ANKLE, CONTACT] = 1.0
+    lifted = positions.clone()
+    lifted[..., 1] += 0.5  # a contact label on a foot in the air is ignored
+    assert torch.equal(pin_one(lifted, features, lengths), lifted)
+
+
+def test_pinning_cuts_skating_without_adding_jerk_beyond_the_real_motions_level():
+    """On the gliding clip with both feet planted throughout (12 frames: the held feet stay within the legs'
+    reach), the skating ratio drops from every step to none, and the pinned legs' jerk stays small."""
+    from omniskel.model.metrics import foot_skating_ratio, jitter
+
+    positions, features, lengths = walking_clip(12)
+    features[:, list(FOOT_JOINTS), CONTACT] = 1.0
+    pinned = pin_one(positions, features, lengths)
+    assert float(foot_skating_ratio(positions)) == 1.0 and float(foot_skating_ratio(pinned)) == 0.0
+    assert float(jitter(pinned)) < 5.0  # m/s³; real motions average ~59
+
+
+def test_floor_contact_puts_the_feet_back_where_the_decoder_had_them():
+    """A prediction whose legs are 10 % too long with its feet on the floor: MRO shortens the legs from the
+    root, so the feet float; keep_floor_contact brings the lowest foot back to the floor in every frame,
+    with one vertical shift (bone lengths and horizontal motion untouched)."""
+    lengths = torch.from_numpy(presets()["default"].bone_lengths).float()
+    positions, _ = sliding_clip(8)
+    legs = torch.tensor([1, 2, 4, 5, 7, 8, 10, 11])  # hips, knees, ankles, feet
+    long_legs = lengths.clone()
+    long_legs[legs] *= 1.1
+    predicted = motion_restoration(positions, long_legs)
+    predicted[..., 1] -= predicted[..., list(FOOT_JOINTS), 1].amin(-1, keepdim=True)  # feet on the floor
+    restored = motion_restoration(predicted, lengths[None].expand(8, 22))
+    assert restored[..., list(FOOT_JOINTS), 1].amin(-1).min() > 0.01  # floating after MRO
+    grounded = keep_floor_contact(restored, predicted)
+    assert grounded[..., list(FOOT_JOINTS), 1].amin(-1).abs().max() < 1e-5
+    assert torch.allclose(bone_vectors(grounded), bone_vectors(restored), atol=1e-6)
+    assert torch.equal(grounded[..., [0, 2]], restored[..., [0, 2]])
+    shift = grounded[..., 1] - restored[..., 1]
+    assert torch.allclose(shift, shift[:1, :1].expand_as(shift), atol=1e-6)  # one shift for the clip
+
+
+def test_floor_contact_is_per_clip_in_a_batch():
+    positions, _ = sliding_clip(6)
+    batch = torch.stack([positions, positions + torch.tensor([0.0, 0.2, 0.0])])  # the second floats 20 cm
+    grounded = keep_floor_contact(batch, positions.expand(2, -1, -1, -1))
+    assert torch.allclose(grounded[1], positions, atol=1e-6) and torch.allclose(grounded[0], positions, atol=1e-6)
+
+
+def test_mro_then_floor_contact_exact_lengths_feet_on_the_floor_and_padding_never_leaks():
+    """MRO then floor contact on a noisy pose sequence whose feet touch the floor: exact bone lengths, the lowest
+    foot back on the floor, and a clip padded with garbage frames restores its real frames exactly as alone."""
+    torch.manual_seed(0)
+    lengths = torch.from_numpy(presets()["default"].bone_lengths).float()
+    rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths * 1.1, torch.tensor([0, 0.9, 0]))
+    sway = 0.1 * torch.sin(torch.linspace(0, 6, 40))[:, None, None] * torch.tensor([1.0, 0.0, 0.0])
+    noisy = (rest + sway + 0.01 * torch.randn(40, 22, 3))[None]  # (1, 40, 22, 3), legs 10 % too long
+    noisy[..., 1] -= noisy[..., list(FOOT_JOINTS), 1].amin(-1, keepdim=True)  # lowest foot on the floor
+    served = keep_floor_contact(mixed_mro(noisy, lengths[None]), noisy)
+    bones = bone_vectors(served).norm(dim=-1)[..., 1:]
+    assert torch.allclose(bones, lengths[1:].expand_as(bones), atol=1e-5)
+    gap = noisy[..., list(FOOT_JOINTS), 1].amin(-1) - served[..., list(FOOT_JOINTS), 1].amin(-1)
+    assert float(gap.median().abs()) < 1e-6 and float(motion_restoration(noisy, lengths[None])[..., 1].min()) > 0.02
+    padded = torch.cat([noisy, torch.full((1, 10, 22, 3), 5.0)], dim=1)
+    together = keep_floor_contact(mixed_mro(padded, lengths[None]), padded, frames=[40])
+    assert torch.allclose(together[:, :40], served, atol=1e-6)
+
+
+@pytest.mark.parametrize("weight", ["served", 0.5])
+def test_rotation_bone_vectors_are_the_rotation_based_restorations_bones(tiny_dataset, weight):
+    """The served restoration's partial forward kinematics gives exactly the bone vectors of the full
+    rotation-based restoration on the bones it mixes in, and zero on the rest."""
+    options = RestorationOptions() if weight == "served" else RestorationOptions(rotation_weight=weight)
+    ds = SkeleMotion(tiny_dataset, "test")
+    positions, lengths = ds.sequence(int(ds.sequences_of[0][-1]))
+    positions, lengths = torch.from_numpy(positions).double()[None], torch.from_numpy(lengths).double()[None]
+    features = motion_features(positions, lengths) + 0.05 * torch.randn(1, len(positions[0]) - 1, 22, 21).double()
+    full = bone_vectors(rotation_restoration(features, lengths))
+    partial = rotation_bone_vectors(features, lengths, options.rotated_bones())
+    mixed = options.bone_weights() > 0
+    assert torch.allclose(partial[..., mixed, :], full[..., mixed, :], atol=1e-9)
+    assert not partial[..., ~mixed, :].any()
+
+
+def test_mixed_mro_blends_bone_directions_with_the_rotation_based_restoration():
+    """rotation_weight w mixes the two restorations' unit bone directions: w = 0 is plain MRO, w = 1 takes
+    the rotation-based directions, w = ½ bisects them; bone lengths stay exact and the weight needs its input."""
+    torch.manual_seed(1)
+    lengths = torch.from_numpy(presets()["tall_adult"].bone_lengths).float()[None]
+    rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths[0], torch.tensor([0, 1.0, 0]))
+    predicted = (rest + 0.02 * torch.randn(30, 22, 3))[None]  # (1, 30, 22, 3)
+    rotated = motion_restoration((rest + 0.05 * torch.randn(30, 22, 3))[None], lengths)  # (1, 30, 22, 3)
+
+    def directions(p):
+        v = bone_vectors(p)[..., 1:, :]
+        return v / v.norm(dim=-1, keepdim=True)
+
+    assert torch.allclose(mixed_mro(predicted, lengths, bone_vectors(rotated), 0.0), motion_restoration(predicted, lengths),
+                          atol=1e-6)  # fmt: skip
+    for w in (0.5, 1.0):
+        out = mixed_mro(predicted, lengths, bone_vectors(rotated), w)
+        bones = bone_vectors(out).norm(dim=-1)[..., 1:]
+        assert torch.allclose(bones, lengths[:, None, 1:].expand_as(bones), atol=1e-5)
+        to_rot = (directions(out) * directions(rotated)).sum(-1)
+        to_mro = (directions(out) * directions(motion_restoration(predicted, lengths))).sum(-1)
+        if w == 1.0:
+            assert float(to_rot.min()) > 1 - 1e-5
+        else:
+            assert torch.allclose(to_rot, to_mro, atol=1e-4)
+    with pytest.raises(ValueError, match="rotation-based bone vectors"):  # a weight needs them
+        mixed_mro(predicted, lengths, rotation_weight=0.5)
+
+
+def test_served_weights_take_rotation_directions_on_the_torso_bones_only():
+    """SERVED_ROTATION_WEIGHT: the torso and girdle bones take the rotation-based directions, every limb bone
+    keeps MRO's, and all lengths stay exact. Unknown bone names are refused."""
+    torch.manual_seed(2)
+    lengths = torch.from_numpy(presets()["child"].bone_lengths).float()[None]
+    rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths[0], torch.tensor([0, 0.6, 0]))
+    predicted = (rest + 0.02 * torch.randn(20, 22, 3))[None]
+    rotated = motion_restoration((rest + 0.05 * torch.randn(20, 22, 3))[None], lengths)
+    out = mixed_mro(predicted, lengths, bone_vectors(rotated), SERVED_ROTATION_WEIGHT)
+
+    def directions(p):
+        v = bone_vectors(p)
+        return v / v.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+
+    to_rot = (directions(out) * directions(rotated)).sum(-1)  # (1, 20, 22)
+    to_mro = (directions(out) * directions(motion_restoration(predicted, lengths))).sum(-1)
+    for j, name in enumerate(JOINT_NAMES[1:], start=1):
+        agree = to_rot if name in ROTATION_DIRECTION_BONES else to_mro
+        assert float(agree[..., j].min()) > 1 - 1e-5, name
+    bones = bone_vectors(out).norm(dim=-1)[..., 1:]
+    assert torch.allclose(bones, lengths[:, None, 1:].expand_as(bones), atol=1e-5)
+    with pytest.raises(ValueError, match="unknown bones: elbow"):
+        RestorationOptions(rotation_weight={"elbow": 1.0})
+
+
+def decoded_batch(frames: list[int], seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Decoder-like features of clips of the given lengths, each padded in time with its last frame as the
+    pipeline pads them: noisy walks (a different step and skeleton per clip) with contact runs on the feet.
+    Returns (features (B, T, 22, 21), lengths (B, 22))."""
+    generator = torch.Generator().manual_seed(seed)
+    names = sorted(presets())
+    clips, lengths = [], []
+    for k, f in enumerate(frames):
+        positions, _, _ = walking_clip(f + 1, step=0.01 + 0.01 * k)
+        skeleton = torch.from_numpy(presets()[names[k % len(names)]].bone_lengths).float()
+        positions = motion_restoration(positions + 0.02 * torch.randn(positions.shape, generator=generator), skeleton)
+        positions[..., 1] -= positions[:, list(FOOT_JOINTS), 1].min() - 0.01  # feet back on the floor
+        features = motion_features(positions, skeleton) + 0.02 * torch.randn(f, 22, 21, generator=generator)
+        planted = torch.rand(f // 6 + 1, 4, generator=generator) > 0.4  # contact runs of 6 frames
+        features[:, list(FOOT_JOINTS), CONTACT.start] = planted.repeat_interleave(6, 0)[:f].float()
+        clips.append(features)
+        lengths.append(skeleton)
+    longest = max(frames)
+    padded = torch.stack([torch.cat((c, c[-1:].expand(longest - len(c), -1, -1))) for c in clips])
+    return padded, torch.stack(lengths)
+
+
+@pytest.mark.parametrize("options", [RestorationOptions(), RestorationOptions(False, 0.5)], ids=["served", "half"])
+def test_a_batch_restores_each_clip_exactly_as_it_does_alone(options):
+    """The whole chain on a batch of clips of different lengths (padded, masked by their real frames) gives
+    every clip bit for bit what it gets alone: MRO, the floor shift and the pinned feet see real frames only."""
+    frames = [10, 23, 37, 60]
+    features, lengths = decoded_batch(frames)
+    together = restore(features, lengths, frames, options)
+    assert together.shape == (4, 60, 22, 3)
+    moved = 0
+    for k, f in enumerate(frames):
+        alone = restore(features[k : k + 1, :f], lengths[k : k + 1], [f], options)[0]
+        assert torch.equal(together[k, :f], alone), k
+        bones = bone_vectors(alone).norm(dim=-1)[:, 1:]
+        assert torch.allclose(bones, lengths[k, 1:].expand_as(bones), atol=1e-5)
+        other = restore(
+            features[k : k + 1, :f], lengths[k : k + 1], [f], RestorationOptions(not options.foot_pinning, 0.0)
+        )
+        moved += int(not torch.equal(alone, other[0]))
+    assert moved == len(frames)  # the options are applied: other options give every clip other positions
+
+
+def test_foot_pinning_in_a_batch_is_each_clip_pinned_alone():
+    """pin_feet and its smoothing on a padded batch: a contact run may end at a clip's last real frame, where the
+    padding must not count as planted and the smoothing reflects at that frame, not at the batch's end."""
+    frames = [12, 30, 49]
+    features, lengths = decoded_batch(frames, seed=3)
+    features[0, 6:, list(FOOT_JOINTS), CONTACT.start] = 1.0  # planted to its end, and beyond (padding)
+    positions = keep_floor_contact(motion_restoration(positions_from_features(features), lengths),
+                                   positions_from_features(features), frames)  # fmt: skip
+    together = pin_feet(positions, features, lengths, frames)
+    path = positions[:, :, list(FOOT_JOINTS)].flatten(2)
+    smoothed = smooth_in_time(path, PIN_SMOOTH_FRAMES, frames)
+    for k, f in enumerate(frames):
+        alone = pin_feet(positions[k : k + 1, :f], features[k : k + 1, :f], lengths[k : k + 1])[0]
+        assert torch.equal(together[k, :f], alone), k
+        assert torch.equal(smoothed[k, :f], smooth_in_time(path[k : k + 1, :f], PIN_SMOOTH_FRAMES)[0]), k
+    assert all(not torch.equal(together[k, :f], positions[k, :f]) for k, f in enumerate(frames))  # feet pinned
+
+
+def test_options_from_the_bundle_and_their_defaults():
+    """bundle.json "restoration" sets any subset of the options (absent: today's served restoration, which the
+    shipped bundle uses, so its model id stays); a misspelt field or an unknown bone is refused."""
+    served = RestorationOptions()
+    assert served.foot_pinning and set(served.rotation_weight) == set(ROTATION_DIRECTION_BONES)
+    assert torch.equal(served.bone_weights(), torch.tensor([float(n in ROTATION_DIRECTION_BONES) for n in JOINT_NAMES]))
+    assert torch.equal(SERVED_ROTATION_WEIGHT, served.bone_weights())
+    shipped = json.loads((DEFAULT_BUNDLE / "bundle.json").read_text())
+    assert "restoration" not in shipped
+    assert bundle_restoration(SimpleNamespace(manifest=shipped, model_id=shipped["model_id"])) == served
+
+    def from_manifest(section):
+        return bundle_restoration(SimpleNamespace(manifest={"restoration": section}, model_id="m"))
+
+    assert from_manifest({"foot_pinning": False}) == RestorationOptions(foot_pinning=False)
+    assert torch.equal(from_manifest({"rotation_weight": 0.25}).bone_weights(), torch.full((22,), 0.25))
+    assert from_manifest({"rotation_weight": {"neck": 1}}).bone_weights()[JOINT_NAMES.index("neck")] == 1.0
+    for bad, message in (({"foot_pining": False}, "foot_pining"), ({"rotation_weight": {"elbow": 1}}, "elbow"),
+                         ({"rotation_weight": 2.0}, r"\[0, 1\]"), ({"foot_pinning": "no"}, "foot_pinning")):  # fmt: skip
+        with pytest.raises(BundleError, match=message):
+            from_manifest(bad)
+    with pytest.raises(ValueError, match="JSON object"):
+        restoration_from_dict([1, 2])
