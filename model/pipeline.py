@@ -86,7 +86,7 @@ class GenerationRequest:
 
 @dataclass
 class GenerationResult:
-    """Motion on the request's skeleton after the restoration. positions: (T, 22, 3) float32 metres at 20 fps, bone lengths
+    """Motion on the request's skeleton, restored. positions: (T, 22, 3) float32 metres at 20 fps, bone lengths
     exactly the skeleton's; features: (T, 22, 21) float32 denormalised decoder features (rotations etc.)."""
 
     positions: np.ndarray

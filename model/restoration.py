@@ -71,12 +71,12 @@ class RestorationOptions:
     def __post_init__(self) -> None:
         if not isinstance(self.foot_pinning, bool):
             raise ValueError("foot_pinning must be true or false")
-        given = self.rotation_weight if isinstance(self.rotation_weight, dict) else {"every bone": self.rotation_weight}
-        unknown = sorted(set(given) - set(BONE_NAMES) - {"every bone"})
+        per_bone = isinstance(self.rotation_weight, dict)
+        named = self.rotation_weight if per_bone else {"every bone": self.rotation_weight}
+        unknown = sorted(set(named) - set(BONE_NAMES)) if per_bone else []
         if unknown:
             raise ValueError(f"unknown bones: {', '.join(unknown)}; bones are: {', '.join(BONE_NAMES)}")
-        bad = [f"{b} {w!r}" for b, w in given.items() if isinstance(w, bool) or not isinstance(w, (int, float))
-               or not 0 <= w <= 1]  # fmt: skip
+        bad = [f"{bone} {w!r}" for bone, w in named.items() if not _is_share(w)]
         if bad:
             raise ValueError(f"rotation_weight must lie in [0, 1]: {', '.join(bad)}")
 
@@ -92,6 +92,10 @@ class RestorationOptions:
         if not isinstance(self.rotation_weight, dict):
             return torch.full((NUM_JOINTS,), float(self.rotation_weight))
         return torch.tensor([float(self.rotation_weight.get(name, 0.0)) for name in JOINT_NAMES])
+
+
+def _is_share(w: Any) -> bool:
+    return isinstance(w, (int, float)) and not isinstance(w, bool) and 0 <= w <= 1
 
 
 def restoration_from_dict(given: dict[str, Any]) -> RestorationOptions:

@@ -181,8 +181,8 @@ def test_mixed_mro_blends_bone_directions_with_the_rotation_based_restoration():
         v = bone_vectors(p)[..., 1:, :]
         return v / v.norm(dim=-1, keepdim=True)
 
-    assert torch.allclose(mixed_mro(predicted, lengths, bone_vectors(rotated), 0.0), motion_restoration(predicted, lengths),
-                          atol=1e-6)  # fmt: skip
+    plain = motion_restoration(predicted, lengths)
+    assert torch.allclose(mixed_mro(predicted, lengths, bone_vectors(rotated), 0.0), plain, atol=1e-6)
     for w in (0.5, 1.0):
         out = mixed_mro(predicted, lengths, bone_vectors(rotated), w)
         bones = bone_vectors(out).norm(dim=-1)[..., 1:]
@@ -300,8 +300,13 @@ def test_options_from_the_bundle_and_their_defaults():
     assert from_manifest({"foot_pinning": False}) == RestorationOptions(foot_pinning=False)
     assert torch.equal(from_manifest({"rotation_weight": 0.25}).bone_weights(), torch.full((22,), 0.25))
     assert from_manifest({"rotation_weight": {"neck": 1}}).bone_weights()[JOINT_NAMES.index("neck")] == 1.0
-    for bad, message in (({"foot_pining": False}, "foot_pining"), ({"rotation_weight": {"elbow": 1}}, "elbow"),
-                         ({"rotation_weight": 2.0}, r"\[0, 1\]"), ({"foot_pinning": "no"}, "foot_pinning")):  # fmt: skip
+    refused = [
+        ({"foot_pining": False}, "foot_pining"),
+        ({"rotation_weight": {"elbow": 1}}, "unknown bones: elbow"),
+        ({"rotation_weight": 2.0}, r"\[0, 1\]"),
+        ({"foot_pinning": "no"}, "true or false"),
+    ]
+    for bad, message in refused:
         with pytest.raises(BundleError, match=message):
             from_manifest(bad)
     with pytest.raises(ValueError, match="JSON object"):

@@ -91,8 +91,14 @@ def on_cuda(t: torch.Tensor, shape: tuple[int, ...], dtype: torch.dtype = torch.
     assert (t.device.type, tuple(t.shape), t.dtype) == ("cuda", shape, dtype)
 
 
-@pytest.mark.parametrize("options", [RestorationOptions(), RestorationOptions(False, 0.5), RestorationOptions(True, 0.0)],
-                         ids=["served", "half-unpinned", "plain-mro"])  # fmt: skip
+OPTIONS = {
+    "served": RestorationOptions(),
+    "half-unpinned": RestorationOptions(False, 0.5),
+    "plain-mro": RestorationOptions(True, 0.0),
+}
+
+
+@pytest.mark.parametrize("options", OPTIONS.values(), ids=OPTIONS.keys())
 def test_the_served_restoration_runs_on_cuda_tensors(options):
     """`restore` on a padded batch on CUDA: MRO (and its degenerate-bone fallback, selected on the device), the
     rotation-based directions, floor contact, foot pinning with its smoothing."""
