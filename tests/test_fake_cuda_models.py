@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from torch._subclasses.fake_tensor import DataDependentOutputException, FakeTensorDeviceMismatchError
 
 from omniskel.model.dataset.loader import PairBatch
 from omniskel.model.evaluator import EVAL_FEATURE_DIM, Evaluator, EvaluatorConfig, evaluator_features
@@ -76,14 +75,6 @@ def test_the_evaluator_runs_on_the_device_up_to_its_gru():
 # device work (canonical_offsets, _gaussian_smooth) and facing_rotation reads a value (quat_between's
 # `opposite.any()`); the restoration branch fixes the first. Strict: these fail as XPASS once the features run on
 # the fake device, which is when to remove the mark.
-NEEDS_DEVICE_CLEAN_FEATURES = pytest.mark.xfail(
-    raises=(FakeTensorDeviceMismatchError, DataDependentOutputException),
-    strict=True,
-    reason="features.py / kinematics.quat_between on the fake device (restoration branch)",
-)
-
-
-@NEEDS_DEVICE_CLEAN_FEATURES
 def test_evaluator_features_are_computed_on_the_device():
     """The re-posing onto the canonical rig (whose bone lengths were a CPU tensor at b71aa29) and the features."""
     lengths = torch.as_tensor(presets()["child"].bone_lengths, dtype=torch.float32)[None].repeat(2, 1)
@@ -113,7 +104,6 @@ def test_a_decoder_training_step_runs_on_the_device_up_to_its_loss():
         assert _on_cuda(*losses.values()) and losses["loss"].shape == ()
 
 
-@NEEDS_DEVICE_CLEAN_FEATURES
 def test_a_training_batch_gets_its_features_on_the_device():
     """pair_tensors computes the motion and skeleton features on the training device (at b71aa29: on the CPU)."""
     lengths = np.stack([presets()[p].bone_lengths for p in ("child", "stocky")]).astype(np.float32)

@@ -11,7 +11,7 @@ import torch
 from ..bundle import DEFAULT_BUNDLE
 from ..dataset.build import SPLITS
 from ..evaluator import DEFAULT_EVALUATOR
-from ..mro import SERVED_ROTATION_WEIGHT
+from ..restoration import RestorationOptions
 from .protocol import FULL, QUICK, Protocol
 from .reconstruction import eval_vae
 from .report import render_markdown, write_report
@@ -40,7 +40,7 @@ def _common_arguments(parser: argparse.ArgumentParser) -> None:
                         help="prompts and skeletons: the text-control check of t2m, the token check of vae")  # fmt: skip
     parser.add_argument("--rotation-weight", type=float, default=None,
                         help="share of rotation-based bone directions on every bone (default: the served "
-                             "mro.SERVED_ROTATION_WEIGHT, 1 on the torso and girdle bones)")  # fmt: skip
+                             "restoration's, 1 on the torso and girdle bones)")  # fmt: skip
 
 
 def add_t2m_arguments(parser: argparse.ArgumentParser) -> None:
@@ -66,8 +66,10 @@ def add_vae_arguments(parser: argparse.ArgumentParser) -> None:
     _common_arguments(parser)
 
 
-def _rotation_weight(args: argparse.Namespace) -> float | torch.Tensor:
-    return SERVED_ROTATION_WEIGHT if args.rotation_weight is None else args.rotation_weight
+def _restoration(args: argparse.Namespace) -> RestorationOptions:
+    """The served restoration, with --rotation-weight on every bone and --no-foot-pinning where given."""
+    given = {} if args.rotation_weight is None else {"rotation_weight": args.rotation_weight}
+    return RestorationOptions(foot_pinning=not getattr(args, "no_foot_pinning", False), **given)
 
 
 def _protocol(args: argparse.Namespace) -> Protocol:
@@ -91,7 +93,7 @@ def run_t2m(args: argparse.Namespace) -> int:
     for i, split in enumerate(args.split):
         report = eval_t2m(args.bundle, args.evaluator, args.data, split, protocol=_protocol(args),
                           paraphrases=args.paraphrases if i == 0 else None, seed=args.seed, threads=args.threads,
-                          foot_pinning=not args.no_foot_pinning, rotation_weight=_rotation_weight(args))  # fmt: skip
+                          restoration=_restoration(args))  # fmt: skip
         _finish(report, args.out)
     return 0
 
@@ -108,6 +110,6 @@ def run_vae(args: argparse.Namespace) -> int:
     for split in args.split:
         report = eval_vae(args.checkpoint, args.evaluator, args.data, split, protocol=_protocol(args),
                           ablations=ablations, paraphrases=args.paraphrases, seed=args.seed,
-                          rotation_weight=_rotation_weight(args))  # fmt: skip
+                          restoration=_restoration(args))  # fmt: skip
         _finish(report, args.out)
     return 0

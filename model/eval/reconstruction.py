@@ -19,8 +19,9 @@ import torch
 
 from ..dataset.loader import PairBatch, SkeleMotion
 from ..features import positions_from_features
-from ..mro import SERVED_ROTATION_WEIGHT, motion_restoration, rotation_restoration, served_restoration
+from ..mro import motion_restoration, rotation_restoration
 from ..pipeline import pick_device
+from ..restoration import RestorationOptions, restore
 from ..sr_vae import SRVAE
 from ..train.vae import evaluate as vae_validation
 from ..train.vae import pair_tensors
@@ -43,7 +44,7 @@ def vae_dir(path: str | Path) -> Path:
 
 @torch.no_grad()
 def reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], device: torch.device,
-                rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> dict[str, list]:  # fmt: skip
+                restoration: RestorationOptions) -> dict[str, list]:  # fmt: skip
     """Ground truth and the restorations of every clip, each a list of (positions (F, 22, 3), lengths).
     Clips of equal length are encoded together (the networks are convolutional in time: no padding)."""
     out: dict[str, list] = {name: [None] * len(clips) for name in ("truth", *RESTORATIONS)}
@@ -70,8 +71,7 @@ def reconstruct(model: SRVAE, normalizer, ds: SkeleMotion, clips: list[Clip], de
             RESTORATIONS[1]: rotation_restoration(pred, lengths),
             RESTORATIONS[2]: motion_restoration(position_based, lengths),
         }
-        served = served_restoration(position_based, pred, lengths, [pred.shape[1]] * len(group), rotation_weight)
-        rows[RESTORATIONS[3]] = torch.stack(served)
+        rows[RESTORATIONS[3]] = restore(pred, lengths, [pred.shape[1]] * len(group), restoration)
         for name, positions in rows.items():
             for k, i in enumerate(group):
                 out[name][i] = (positions[k], lengths[k])
@@ -94,9 +94,10 @@ def reconstruction_rows(judge: Judge, restored: dict[str, Motions], repeat: Repe
 def eval_vae(bundle_or_vae_dir: str | Path, evaluator_dir: str | Path, data_dir: str | Path, split: str = "test",
              quick: bool = False, ablations: dict[str, str | Path] | None = None, protocol: Protocol | None = None,
              paraphrases: str | Path = PARAPHRASES, seed: int = 0,
-             rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> dict[str, Any]:  # fmt: skip
-    """Table 1 analogue on `split` (see the module docstring); returns the JSON-able report. `rotation_weight`:
-    the served row's share of rotation-based bone directions (`mro.restore`)."""
+             restoration: RestorationOptions | None = None) -> dict[str, Any]:  # fmt: skip
+    """Table 1 analogue on `split` (see the module docstring); returns the JSON-able report. `restoration`: the
+    served row's options (`restoration.restore`; None: the served defaults)."""
+    restoration = restoration or RestorationOptions()
     started = time.perf_counter()
     device = pick_device()
     judge = Judge(evaluator_dir)
@@ -113,7 +114,7 @@ def eval_vae(bundle_or_vae_dir: str | Path, evaluator_dir: str | Path, data_dir:
             clips = [c for b in sample_clips(ds, protocol, np.random.default_rng([seed, r]), setting, extra=1) for c in b]  # fmt: skip
             repeat = Repeat(clips, judge.embed_texts([c.caption for c in clips]), protocol, styles)
             for name, (model, normalizer) in models.items():
-                restored = reconstruct(model, normalizer, ds, clips, device, rotation_weight)
+                restored = reconstruct(model, normalizer, ds, clips, device, restoration)
                 for row, scores in reconstruction_rows(judge, restored, repeat, train_emb).items():
                     if row == "real" and name != "SR-VAE":
                         continue
@@ -130,7 +131,7 @@ def eval_vae(bundle_or_vae_dir: str | Path, evaluator_dir: str | Path, data_dir:
         "motions": len(ds),
         "evaluator": judge.describe(),
         "checkpoints": {k: str(v) for k, v in checkpoints.items()},
-        "rotation_weight": describe_rotation_weight(rotation_weight),
+        "rotation_weight": describe_rotation_weight(restoration),
         "protocol": asdict(protocol),
         "settings": settings,
         "token_invariance": token_invariance(

@@ -9,8 +9,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-import torch
-
+from ..restoration import RestorationOptions
 from ..skeleton import JOINT_NAMES
 from .judge import LABEL
 
@@ -67,7 +66,7 @@ def render_markdown(report: dict[str, Any]) -> str:
     if "rotation_weight" in report:
         weight = report["rotation_weight"]
         share = ", ".join(f"{b} {w:g}" for b, w in weight.items()) if isinstance(weight, dict) else f"{weight:g}"
-        lines.append(f"Served restoration (`mro.restore`): share of rotation-based bone directions: {share or 'none'}"
+        lines.append(f"Served restoration (`restoration.restore`): share of rotation-based bone directions: {share or 'none'}"
                      " (other bones: MRO).")  # fmt: skip
     for setting, rows in report["settings"].items():
         lines += ["", f"## {SETTING_TITLES[setting]}", ""]
@@ -135,9 +134,9 @@ def write_report(report: dict[str, Any], out_dir: str | Path) -> tuple[Path, Pat
     return stem.with_suffix(".json"), stem.with_suffix(".md")
 
 
-def describe_rotation_weight(weight: float | torch.Tensor) -> float | dict[str, float]:
-    """JSON form of a `restore` rotation weight: a number, or {bone: weight} for the bones above 0."""
-    weight = torch.as_tensor(weight, dtype=torch.float64)
-    if weight.dim() == 0:
-        return float(weight)
-    return {name: float(w) for name, w in zip(JOINT_NAMES, weight.tolist()) if w > 0}
+def describe_rotation_weight(options: RestorationOptions) -> float | dict[str, float]:
+    """JSON form of the restoration's rotation weight: a number, or {bone: weight} for the bones above 0, in
+    skeleton order."""
+    if not isinstance(options.rotation_weight, dict):
+        return float(options.rotation_weight)
+    return {name: float(w) for name, w in zip(JOINT_NAMES, options.bone_weights().tolist()) if w > 0}

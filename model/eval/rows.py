@@ -35,7 +35,7 @@ RESTORATIONS = (
     "position-based (no MRO)",
     "rotation-based restoration",
     "MRO",
-    "served: mro.restore + foot pinning",
+    "served: restoration.restore + foot pinning",
 )
 AFTER_MRO = tuple(f", {name}" for name in RESTORATIONS[2:])  # row-key endings of the restorations that run MRO
 

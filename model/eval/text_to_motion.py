@@ -13,8 +13,8 @@ import numpy as np
 import torch
 
 from ..dataset.loader import SkeleMotion
-from ..mro import SERVED_ROTATION_WEIGHT
 from ..pipeline import Pipeline
+from ..restoration import RestorationOptions
 from .bars import t2m_bars
 from .clips import crop, sample_clips
 from .generation import Generator, as_motions, pipeline_generator, requests_for
@@ -52,20 +52,19 @@ def t2m_repeat(generate: Generator, judge: Judge, ds: SkeleMotion, train_emb: to
 def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str | Path, split: str = "test",
              quick: bool = False, protocol: Protocol | None = None, paraphrases: str | Path | None = PARAPHRASES,
              seed: int = 0, generator: Generator | None = None, threads: int | None = None,
-             foot_pinning: bool = True, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> dict[str, Any]:  # fmt: skip
+             restoration: RestorationOptions | None = None) -> dict[str, Any]:  # fmt: skip
     """Table 2 analogue on `split` (module docstring), plus the text-control check when `paraphrases` is given.
     `generator` replaces the bundle's pipeline (tests use an oracle that returns the real motions);
-    `foot_pinning` False measures the bundle without the served foot pinning (model/foot_contact.py); `rotation_weight`
-    is the served restoration's share of rotation-based bone directions (`mro.restore`)."""
+    `restoration` replaces the served restoration's options (model/restoration.py; None: the served defaults), e.g.
+    without foot pinning."""
+    restoration = restoration or RestorationOptions()
     started = time.perf_counter()
     judge = Judge(evaluator_dir)
     ds = SkeleMotion(data_dir, split)
     protocol = (protocol or (QUICK if quick else FULL)).fitted(len(ds))
     model_id, max_frames = "custom generator", 196
     if generator is None:
-        pipeline = Pipeline.from_bundle(
-            bundle, threads=threads, foot_pinning=foot_pinning, rotation_weight=rotation_weight
-        )
+        pipeline = Pipeline.from_bundle(bundle, threads=threads, restoration=restoration)
         generator, model_id, max_frames = pipeline_generator(pipeline), pipeline.model_id, pipeline.max_frames
     train_emb = judge.embed_split(data_dir, "train")
     styles = StyleReader(judge, ds)
@@ -79,15 +78,17 @@ def eval_t2m(bundle: str | Path | None, evaluator_dir: str | Path, data_dir: str
                 per_repeat[row].append(values)
         settings[setting] = {
             f"real {split} (reference, FID vs train)": summarise(per_repeat["real"]),
-            f"OmniSkel ({model_id}{'' if foot_pinning else ', no foot pinning'})": summarise(per_repeat["generated"]),
+            f"OmniSkel ({model_id}{'' if restoration.foot_pinning else ', no foot pinning'})": summarise(
+                per_repeat["generated"]
+            ),
         }
     report: dict[str, Any] = {
         "kind": "t2m",
         "split": split,
         "motions": len(ds),
         "model_id": model_id,
-        "foot_pinning": foot_pinning,
-        "rotation_weight": describe_rotation_weight(rotation_weight),
+        "foot_pinning": restoration.foot_pinning,
+        "rotation_weight": describe_rotation_weight(restoration),
         "evaluator": judge.describe(),
         "protocol": asdict(protocol),
         "settings": settings,
