@@ -22,7 +22,8 @@ from typing import Any
 import torch
 
 from .bundle import make_random_bundle
-from .pipeline import STAGES, GenerationRequest, GenerationResult, Pipeline
+from .pipeline import GenerationRequest, GenerationResult, Pipeline
+from .request import PIPELINE_STAGES
 from .skeleton import presets
 
 TEXTS = (
@@ -104,7 +105,7 @@ def run_pipeline_benchmark(
     say = log or (lambda _line: None)
     say(f"{pipe.model_id} on {pipe.device} ({pipe.threads} threads), {duration_s} s clips")
     say(f"parameters: {out['parameters']}")
-    say(f"{'batch':>5} " + " ".join(f"{s:>9}" for s in (*STAGES, "total")) + "  req/s   glue")
+    say(f"{'batch':>5} " + " ".join(f"{s:>9}" for s in (*PIPELINE_STAGES, "total")) + "  req/s   glue")
     for size in batch_sizes:
         requests = _requests(size, duration_s)
         pipe.generate(requests)  # warm-up: allocator, kernel selection
@@ -122,7 +123,7 @@ def run_pipeline_benchmark(
         row["throughput"] = size / row["total"]
         row["glue_share"] = max(0.0, 1.0 - row["network"] / row["total"])
         out["batches"][size] = row
-        cells = " ".join(f"{row[s]:9.4f}" for s in (*STAGES, "total"))
+        cells = " ".join(f"{row[s]:9.4f}" for s in (*PIPELINE_STAGES, "total"))
         say(f"{size:>5} {cells} {row['throughput']:6.2f} {100 * row['glue_share']:5.1f}%")
     out["peak_memory_mb"] = _peak_memory_mb(pipe.device)
     sizes = list(out["batches"])

@@ -15,7 +15,8 @@ that depend on that request only, so a request gives the same tokens alone or in
 convolutional in time, so padding to a common length would change a clip's last frames; it runs once per group
 of equal token counts instead.
 
-This module's request/result types are the contract the CLI and the service build on.
+The request and its limits are model/request.py; this module's result type completes the contract the CLI and
+the service build on.
 """
 
 from __future__ import annotations
@@ -27,60 +28,26 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 
 from .bundle import Bundle, BundleError, load_bundle
-from .config import dataclass_from_dict
 from .features import positions_from_features, skeleton_features
 from .mask_transformer import cosine_schedule
 from .mro import SERVED_ROTATION_WEIGHT, served_restoration
-from .skeleton import NUM_JOINTS, Skeleton
+from .request import (
+    DURATION_RANGE_S,
+    PIPELINE_STAGES,
+    GenerationRequest,
+    RequestError,
+    SamplingOptions,
+    sampling_from_dict,
+    validate_request,
+)
 from .text_encoder import pad_words
 
 FPS = 20
-MIN_DURATION_S = 0.5
-MAX_DURATION_S = 9.8  # 196 frames at 20 fps: the longest clip the transformers were trained on (49 tokens)
-MAX_TEXT_CHARS = 1000
-MAX_STEPS = 50
-MAX_GUIDANCE = 50.0
-MAX_SEED = 2**63 - 1
-STAGES = ("text", "length", "mask", "residual", "decode", "mro")
-
-
-@dataclass
-class SamplingOptions:
-    """Decoding knobs (defaults: the paper's / MoMask's evaluation settings). A bundle may name its own
-    (bundle.json "sampling", chosen on its training captions); a request without options gets the bundle's.
-
-    steps: iterative masked-decoding steps of the masked transformer.
-    guidance_mask / guidance_res: classifier-free guidance scales s in u + s·(c − u) for the masked and the
-        residual transformer (1 = no guidance).
-    temperature: softmax temperature of token sampling (> 0).
-    top_k: fraction of the codebook FILTERED OUT before sampling, MoMask's `topkr`: 0.9 keeps the
-        ceil(0.1 × 512) = 52 most likely codes; 0 keeps all of them. Must lie in [0, 1).
-    Limits: 1 ≤ steps ≤ 50, 0 ≤ guidance ≤ 50, 0 < temperature ≤ 10.
-    """
-
-    steps: int = 10
-    guidance_mask: float = 4.0
-    guidance_res: float = 5.0
-    temperature: float = 1.0
-    top_k: float = 0.9
-
-
-@dataclass
-class GenerationRequest:
-    """One motion to generate. duration_s None: the length estimator picks it; seed None: a random seed is
-    drawn and reported back in the result."""
-
-    text: str
-    skeleton: Skeleton
-    duration_s: float | None = None
-    seed: int | None = None
-    sampling: SamplingOptions | None = None  # None: the bundle's defaults (Pipeline.sampling)
 
 
 @dataclass
@@ -92,92 +59,14 @@ class GenerationResult:
     frames: int
     duration_s: float
     seed: int
-    timings: dict[str, float]  # seconds per batch stage (STAGES) and "total"; shared by the batch
+    timings: dict[str, float]  # seconds per batch stage (PIPELINE_STAGES) and "total"; shared by the batch
     model_id: str
     features: np.ndarray | None = None
     tokens: np.ndarray | None = None  # (ceil(frames / 4), Q) int64 SR-VAE codes, layer 0 first
 
 
-class RequestError(ValueError):
-    """A request that cannot be generated. `details` lists {"loc": [...], "msg": ...} like SkeletonError."""
-
-    def __init__(self, details: list[dict[str, Any]]):
-        self.details = details
-        super().__init__(
-            "invalid request: " + "; ".join(f"{'.'.join(map(str, d['loc']))}: {d['msg']}" for d in details)
-        )
-
-
 class RequestCancelledError(Exception):
     """The caller's should_cancel(i) returned True between two stages; the request was dropped."""
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def validate_request(request: Any, max_frames: int) -> list[dict[str, Any]]:
-    """Every problem of one request as {"loc", "msg"} (empty when it can be generated)."""
-    if not isinstance(request, GenerationRequest):
-        return [{"loc": ["request"], "msg": f"must be a GenerationRequest, got {type(request).__name__}"}]
-    errors: list[dict[str, Any]] = []
-
-    def error(loc: list[str], msg: str) -> None:
-        errors.append({"loc": loc, "msg": msg})
-
-    if not isinstance(request.text, str) or not request.text.strip():
-        error(["text"], "must be a non-empty string")
-    elif len(request.text) > MAX_TEXT_CHARS:
-        error(["text"], f"is {len(request.text)} characters; at most {MAX_TEXT_CHARS}")
-    skel = request.skeleton
-    if not isinstance(skel, Skeleton):
-        error(["skeleton"], "must be a resolved Skeleton (see skeleton.resolve_skeleton)")
-    elif np.shape(skel.offsets) != (NUM_JOINTS, 3) or not np.isfinite(skel.offsets).all():
-        error(["skeleton"], f"offsets must be a finite ({NUM_JOINTS}, 3) array")
-    max_s = max_frames / FPS
-    if request.duration_s is not None:
-        if not _is_number(request.duration_s):
-            error(["duration_s"], "must be a finite number of seconds or null")
-        elif not MIN_DURATION_S <= request.duration_s <= max_s:
-            error(["duration_s"], f"{request.duration_s} s is outside {MIN_DURATION_S}–{max_s:g} s")
-    if request.seed is not None and (
-        not isinstance(request.seed, int) or isinstance(request.seed, bool) or not 0 <= request.seed <= MAX_SEED
-    ):
-        error(["seed"], f"must be an integer in [0, {MAX_SEED}] or null")
-    if request.sampling is not None and not isinstance(request.sampling, SamplingOptions):
-        error(["sampling"], "must be SamplingOptions or None")
-    elif request.sampling is not None:
-        errors += sampling_errors(request.sampling)
-    return errors
-
-
-def sampling_errors(opts: SamplingOptions) -> list[dict[str, Any]]:
-    """Every out-of-range field of `opts` as {"loc", "msg"} (a request's or a bundle's defaults)."""
-    errors: list[dict[str, Any]] = []
-
-    def error(loc: list[str], msg: str) -> None:
-        errors.append({"loc": loc, "msg": msg})
-
-    if not isinstance(opts.steps, int) or isinstance(opts.steps, bool) or not 1 <= opts.steps <= MAX_STEPS:
-        error(["sampling", "steps"], f"must be an integer in [1, {MAX_STEPS}]")
-    for name in ("guidance_mask", "guidance_res"):
-        value = getattr(opts, name)
-        if not _is_number(value) or not 0 <= value <= MAX_GUIDANCE:
-            error(["sampling", name], f"must be a number in [0, {MAX_GUIDANCE:g}]")
-    if not _is_number(opts.temperature) or not 0 < opts.temperature <= 10:
-        error(["sampling", "temperature"], "must be a number in (0, 10]")
-    if not _is_number(opts.top_k) or not 0 <= opts.top_k < 1:
-        error(["sampling", "top_k"], "must be a number in [0, 1): the fraction of codes filtered out")
-    return errors
-
-
-def sampling_from_dict(given: dict[str, Any]) -> SamplingOptions:
-    """SamplingOptions from any subset of its fields (the rest: the paper's); ValueError naming what is wrong."""
-    opts = dataclass_from_dict(SamplingOptions, given, "sampling")
-    errors = sampling_errors(opts)
-    if errors:
-        raise ValueError("; ".join(f"{'.'.join(e['loc'])} {e['msg']}" for e in errors))
-    return opts
 
 
 def bundle_sampling(bundle: Bundle) -> SamplingOptions:
@@ -249,7 +138,9 @@ class _Batch:
         self.guidance_mask = torch.tensor([o.guidance_mask for o in opts], device=device)
         self.guidance_res = torch.tensor([o.guidance_res for o in opts], device=device)
         self.temperature = torch.tensor([o.temperature for o in opts], device=device)
-        self.keep = torch.tensor([max(1, math.ceil((1.0 - o.top_k) * num_codes)) for o in opts], device=device)
+        self.keep = torch.tensor(
+            [max(1, math.ceil((1.0 - o.filtered_out_fraction) * num_codes)) for o in opts], device=device
+        )
         lengths = torch.stack([torch.as_tensor(r.skeleton.bone_lengths, dtype=torch.float32) for r in requests])
         self.bone_lengths = lengths.to(device)  # (B, 22)
         self.skeletons = skeleton_features(lengths).to(device)  # (B, 22, 11)
@@ -315,7 +206,7 @@ class Pipeline:
         self.normalizer = type(norm)(norm.mean.to(self.device), norm.std.to(self.device))
         self.model_id = bundle.model_id
         self.sampling = bundle_sampling(bundle)  # what a request without options gets
-        self.max_frames = min(bundle.max_frames, round(MAX_DURATION_S * FPS))
+        self.max_frames = min(bundle.max_frames, round(DURATION_RANGE_S.high * FPS))
         # bfloat16 for the transformers where the GPU has it; the decoder and MRO stay float32.
         self.autocast = self.device.type == "cuda" and torch.cuda.is_bf16_supported()
 
@@ -365,7 +256,7 @@ class Pipeline:
         start: float,
     ) -> None:
         timings: dict[str, float] = {}
-        for name in STAGES:
+        for name in PIPELINE_STAGES:
             if should_cancel is not None:
                 keep = [k for k, i in enumerate(batch.rows) if not should_cancel(i)]
                 for k, i in enumerate(batch.rows):
@@ -410,7 +301,9 @@ class Pipeline:
         sampled = iter([])
         if need:
             counts = self.bundle.length.sample(
-                batch.text[need], [batch.generators[k] for k in need], min_tokens=math.ceil(MIN_DURATION_S * FPS / 4)
+                batch.text[need],
+                [batch.generators[k] for k in need],
+                min_tokens=math.ceil(DURATION_RANGE_S.low * FPS / 4),
             )
             sampled = iter(counts.tolist())
         batch.frames = [

@@ -19,6 +19,8 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from .errors import InvalidInputError
+
 JOINT_NAMES: tuple[str, ...] = (
     "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle",
     "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar", "head",
@@ -164,14 +166,10 @@ class SkeletonSpec(BaseModel):
     )
 
 
-class SkeletonError(ValueError):
-    """Invalid skeleton JSON. `details` lists every problem as {"loc": [...], "msg": ...}."""
+class SkeletonError(InvalidInputError):
+    """Invalid skeleton JSON; `details` names every problem."""
 
-    def __init__(self, details: list[dict[str, Any]]):
-        self.details = details
-        super().__init__(
-            "invalid skeleton: " + "; ".join(f"{'.'.join(map(str, d['loc']))}: {d['msg']}" for d in details)
-        )
+    summary = "invalid skeleton"
 
 
 @lru_cache(maxsize=1)

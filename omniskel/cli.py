@@ -23,7 +23,7 @@ COMMANDS: list[tuple[tuple[str, ...], str, str, str, str]] = [
     (("train", "evaluator"), "train the project's text-motion evaluator", "omniskel.model.train.evaluator", "add_train_arguments", "run_train"),
     (("bundle", "build"), "assemble a model bundle from trained parts", "omniskel.model.train.t2m", "add_bundle_arguments", "run_bundle"),
     (("bundle", "random"), "a random-init bundle of a config size (tests, benchmarks)", "omniskel.model.bundle", "add_random_arguments", "run_random"),
-    (("generate",), "text + skeleton → motion file", "omniskel.model.generate", "add_arguments", "run"),
+    (("generate",), "text + skeleton → motion file", "omniskel.model.generate_command", "add_arguments", "run"),
     (("serve",), "REST + gRPC service on one batching engine", "omniskel.cli", "_serve_args", "_serve"),
     (("eval", "vae"), "Table 1 analogue: SR-VAE cross-skeleton reconstruction", "omniskel.model.evaluation", "add_vae_arguments", "run_vae"),
     (("eval", "t2m"), "Table 2 analogue: text-to-motion on canonical and random skeletons", "omniskel.model.evaluation", "add_t2m_arguments", "run_t2m"),

@@ -23,16 +23,8 @@ from typing import Protocol
 
 import torch
 
-from omniskel.model.pipeline import (
-    FPS,
-    MAX_DURATION_S,
-    GenerationRequest,
-    GenerationResult,
-    Pipeline,
-    RequestCancelledError,
-    RequestError,
-    SamplingOptions,
-)
+from omniskel.model.pipeline import FPS, GenerationResult, Pipeline, RequestCancelledError
+from omniskel.model.request import DURATION_RANGE_S, GenerationRequest, RequestError, SamplingOptions
 from omniskel.model.skeleton import presets
 
 from . import errors
@@ -151,7 +143,7 @@ class Engine:
     async def _warm_up(self) -> None:
         skeleton = presets()["default"]
         for edge in self.settings.length_buckets_s:
-            request = GenerationRequest(WARMUP_TEXT, skeleton, duration_s=min(edge, MAX_DURATION_S), seed=0)
+            request = GenerationRequest(WARMUP_TEXT, skeleton, duration_s=min(edge, DURATION_RANGE_S.high), seed=0)
             started = time.monotonic()
             await self._submit(request, deadline_s=max(600.0, self.settings.default_deadline_s), on_stage=None)
             log.info("warm-up %.1f s clip: %.2f s", request.duration_s, time.monotonic() - started)

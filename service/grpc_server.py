@@ -4,35 +4,52 @@ follows the engine's readiness, and server reflection."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import time
 from collections.abc import AsyncIterator
+from dataclasses import dataclass
+from typing import Any
 
 import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 
 from omniskel.model.export import registry
+from omniskel.model.motion_file import MotionFile
+from omniskel.model.request import DEFAULT_FORMAT, REQUEST_FIELDS
 from omniskel.model.skeleton import preset_descriptions, presets
 
 from . import errors
 from .errors import ServiceError
-from .generate import MotionFile, generate_file, parse_body
 from .grpc_gen import motion_pb2, motion_pb2_grpc
-from .jobs import STAGES
+from .jobs import progress_of
+from .request_to_file import generate_file, invalid_request, parse_body
 from .runtime import Runtime, request_id
 
 log = logging.getLogger("omniskel.grpc")
 
 SERVICE_NAME = motion_pb2.DESCRIPTOR.services_by_name["MotionService"].full_name
 READINESS_SERVICES = ("", "readiness", SERVICE_NAME)
-FORMAT_NAMES = {motion_pb2.Format.Value(f"FORMAT_{name.upper()}"): name for name in registry.formats()}
-FORMAT_ENUM = {name: value for value, name in FORMAT_NAMES.items()}
+# Enum value ↔ registry name (FORMAT_BVH ↔ "bvh"); a registry format missing from the proto fails here.
+FORMAT_ENUM = {name: motion_pb2.Format.Value(f"FORMAT_{name.upper()}") for name in registry.formats()}
+FORMAT_NAMES = {value: name for name, value in FORMAT_ENUM.items()}
 
 
 def request_to_body(request: motion_pb2.GenerateRequest) -> dict:
-    """The proto request as the REST body dict, so both go through the same validation."""
-    body: dict = {"text": request.text}
+    """The proto request as the REST body dict, so both go through the same validation: every REQUEST_FIELDS
+    field the request sets (an optional field when present, the format when not FORMAT_UNSPECIFIED)."""
+    body: dict[str, Any] = {}
+    for spec in REQUEST_FIELDS:
+        field = request.DESCRIPTOR.fields_by_name[spec.name]
+        value = getattr(request, spec.name)
+        if field.enum_type is not None:
+            if value != motion_pb2.FORMAT_UNSPECIFIED:
+                if value not in FORMAT_NAMES:
+                    raise invalid_request([{"loc": [spec.name], "msg": f"unknown enum value {value}"}])
+                body[spec.name] = FORMAT_NAMES[value]
+        elif not field.has_presence or request.HasField(spec.name):
+            body[spec.name] = value
     if request.HasField("skeleton"):
         sk = request.skeleton
         skeleton: dict = {}
@@ -47,37 +64,21 @@ def request_to_body(request: motion_pb2.GenerateRequest) -> dict:
         if sk.offsets:
             skeleton["offsets"] = {bone: [v.x, v.y, v.z] for bone, v in sk.offsets.items()}
         body["skeleton"] = skeleton
-    if request.HasField("duration_s"):
-        body["duration_s"] = request.duration_s
-    if request.HasField("fps"):
-        body["fps"] = request.fps
-    if request.HasField("seed"):
-        body["seed"] = request.seed
-    if request.format != motion_pb2.FORMAT_UNSPECIFIED:
-        if request.format not in FORMAT_NAMES:
-            raise ServiceError(
-                errors.INVALID_REQUEST,
-                "unknown format",
-                [{"loc": ["format"], "msg": f"unknown enum value {request.format}"}],
-            )
-        body["format"] = FORMAT_NAMES[request.format]
     return body
 
 
 def to_response(motion: MotionFile, rid: str) -> motion_pb2.GenerateResponse:
-    return motion_pb2.GenerateResponse(
-        data=motion.data,
-        format=FORMAT_ENUM[motion.format],
-        media_type=motion.media_type,
-        filename=motion.filename,
-        seed=motion.seed,
-        frames=motion.frames,
-        fps=motion.fps,
-        model_id=motion.model_id,
-        duration_s=motion.duration_s,
-        timings_s=motion.timings,
-        request_id=rid,
-    )
+    metadata = {**motion.metadata(), "format": FORMAT_ENUM[motion.format]}
+    return motion_pb2.GenerateResponse(data=motion.data, timings_s=motion.timings, request_id=rid, **metadata)
+
+
+@dataclass
+class _Call:
+    """A generation call once admitted: its request id, validated body and file format."""
+
+    rid: str | None = None
+    body: Any = None
+    fmt: str = ""
 
 
 class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
@@ -95,41 +96,40 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
         remaining = context.time_remaining()
         return remaining if remaining is not None and remaining < 1e8 else None
 
-    async def _abort(self, context: grpc.aio.ServicerContext, exc: ServiceError, rid: str | None) -> None:
-        await context.abort_with_status(exc.grpc_status(rid))
-
-    async def _observe(self, route: str, code: grpc.StatusCode, fmt: str, started: float) -> None:
-        labels = ("grpc", route, code.name, fmt)
-        self.runtime.metrics.requests.labels(*labels).inc()
-        self.runtime.metrics.request_duration.labels(*labels).observe(time.monotonic() - started)
-
-    async def Generate(self, request, context):
-        started, rid, fmt, code = time.monotonic(), None, "", grpc.StatusCode.OK
+    @contextlib.asynccontextmanager
+    async def _generation(
+        self, route: str, request: motion_pb2.GenerateRequest, context: grpc.aio.ServicerContext
+    ) -> AsyncIterator[_Call]:
+        """What Generate and GenerateStream share: authorise and parse, turn a ServiceError raised anywhere in
+        the call into its rich status, and count the call in the request metrics."""
+        started, call, code = time.monotonic(), _Call(), grpc.StatusCode.OK
         try:
-            rid = self._begin(context)
-            body = parse_body(request_to_body(request))
-            fmt = body.format or "glb"
-            motion = await generate_file(self.runtime.engine, body, fmt, deadline_s=self._deadline(context))
-            return to_response(motion, rid)
+            call.rid = self._begin(context)
+            call.body = parse_body(request_to_body(request))
+            call.fmt = call.body.format or DEFAULT_FORMAT
+            yield call
         except ServiceError as exc:
             code = exc.kind.grpc_status
-            await self._abort(context, exc, rid)
+            await context.abort_with_status(exc.grpc_status(call.rid))
         except asyncio.CancelledError:
             code = grpc.StatusCode.CANCELLED
             raise
         finally:
-            await self._observe("Generate", code, fmt, started)
+            labels = ("grpc", route, code.name, call.fmt)
+            self.runtime.metrics.requests.labels(*labels).inc()
+            self.runtime.metrics.request_duration.labels(*labels).observe(time.monotonic() - started)
+
+    async def Generate(self, request, context):
+        async with self._generation("Generate", request, context) as call:
+            motion = await generate_file(self.runtime.engine, call.body, call.fmt, deadline_s=self._deadline(context))
+            return to_response(motion, call.rid)
 
     async def GenerateStream(self, request, context) -> AsyncIterator[motion_pb2.GenerateEvent]:
-        started, rid, fmt, code = time.monotonic(), None, "", grpc.StatusCode.OK
-        try:
-            rid = self._begin(context)
-            body = parse_body(request_to_body(request))
-            fmt = body.format or "glb"
+        async with self._generation("GenerateStream", request, context) as call:
             events: asyncio.Queue[str] = asyncio.Queue()
             task = asyncio.ensure_future(
                 generate_file(
-                    self.runtime.engine, body, fmt, deadline_s=self._deadline(context), on_stage=events.put_nowait
+                    self.runtime.engine, call.body, call.fmt, self._deadline(context), on_stage=events.put_nowait
                 )
             )
             try:
@@ -143,23 +143,15 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
                         getter.cancel()
                 while not events.empty():
                     yield _progress(events.get_nowait())
-                yield motion_pb2.GenerateEvent(result=to_response(task.result(), rid))
+                yield motion_pb2.GenerateEvent(result=to_response(task.result(), call.rid))
             finally:
                 task.cancel()  # no-op when done; drops the work when the client went away mid-stream
-        except ServiceError as exc:
-            code = exc.kind.grpc_status
-            await self._abort(context, exc, rid)
-        except asyncio.CancelledError:
-            code = grpc.StatusCode.CANCELLED
-            raise
-        finally:
-            await self._observe("GenerateStream", code, fmt, started)
 
     async def ListPresets(self, request, context):
         try:
             self._begin(context)
         except ServiceError as exc:
-            await self._abort(context, exc, None)
+            await context.abort_with_status(exc.grpc_status(None))
         descriptions = preset_descriptions()
         return motion_pb2.ListPresetsResponse(
             presets=[
@@ -175,8 +167,7 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
 
 
 def _progress(stage: str) -> motion_pb2.GenerateEvent:
-    fraction = STAGES.index(stage) / len(STAGES) if stage in STAGES else 0.0
-    return motion_pb2.GenerateEvent(progress=motion_pb2.Progress(stage=stage, progress=fraction))
+    return motion_pb2.GenerateEvent(progress=motion_pb2.Progress(stage=stage, progress=progress_of(stage)))
 
 
 class HealthBridge:

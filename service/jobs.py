@@ -12,16 +12,21 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from omniskel.model.pipeline import STAGES as PIPELINE_STAGES
+from omniskel.model.motion_file import MotionFile
+from omniskel.model.request import PIPELINE_STAGES
 
 from . import errors
 from .errors import ServiceError
-from .generate import MotionFile
 from .metrics import Metrics
 
-# Progress order of a generation; stage names are the pipeline's (timings keys) plus queue and export.
-STAGES = ("queued", *PIPELINE_STAGES, "export")
-STATES = ("queued", "running", "done", "failed", "cancelled")
+# Progress order of a generation (jobs and gRPC streams): the pipeline's stages between queueing and export.
+PROGRESS_STAGES = ("queued", *PIPELINE_STAGES, "export")
+JOB_STATES = ("queued", "running", "done", "failed", "cancelled")
+
+
+def progress_of(stage: str) -> float:
+    """The share of PROGRESS_STAGES before `stage` (0 for a name it does not know)."""
+    return PROGRESS_STAGES.index(stage) / len(PROGRESS_STAGES) if stage in PROGRESS_STAGES else 0.0
 
 
 @dataclass(eq=False)
@@ -43,7 +48,7 @@ class Job:
     def progress(self) -> float:
         if self.state == "done":
             return 1.0
-        return STAGES.index(self.stage) / len(STAGES) if self.stage in STAGES else 0.0
+        return progress_of(self.stage)
 
     def status(self, status_url: str) -> dict[str, Any]:
         body: dict[str, Any] = {
@@ -141,7 +146,7 @@ class JobStore:
             self._update_gauges()
 
     def _update_gauges(self) -> None:
-        counts = dict.fromkeys(STATES, 0)
+        counts = dict.fromkeys(JOB_STATES, 0)
         for job in self._jobs.values():
             counts[job.state] += 1
         for state, count in counts.items():

@@ -8,6 +8,7 @@ import contextlib
 import logging
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 from fastapi import Depends, FastAPI, Header, Request
@@ -25,13 +26,24 @@ from omniskel.model.skeleton import preset_descriptions, presets, skeleton_json_
 
 from . import errors
 from .errors import ErrorResponse, ServiceError
-from .generate import GenerateBody, MotionFile, generate_file, negotiate_format
+from .jobs import PROGRESS_STAGES
+from .request_to_file import GenerateBody, MotionFile, generate_file, invalid_request, negotiate_format
 from .runtime import Runtime, request_id
 from .settings import PROBE_PATHS
 
 log = logging.getLogger("omniskel.rest")
 
 DISCONNECT_POLL_S = 0.05
+REQUEST_ID_HEADER = "X-Request-Id"
+# What a file response says about its file, header → value; CORS exposes exactly these (and the request id).
+FILE_HEADERS: dict[str, Callable[[MotionFile], str]] = {
+    "Content-Disposition": lambda motion: f'attachment; filename="{motion.filename}"',
+    "X-Omniskel-Seed": lambda motion: str(motion.seed),
+    "X-Omniskel-Model": lambda motion: motion.model_id,
+    "X-Omniskel-Frames": lambda motion: str(motion.frames),
+    "X-Omniskel-Fps": lambda motion: str(motion.fps),
+    "Server-Timing": lambda motion: ", ".join(f"{k};dur={v * 1000:.1f}" for k, v in motion.timings.items()),
+}
 
 
 def _error_response(exc: ServiceError, rid: str | None) -> JSONResponse:
@@ -61,7 +73,7 @@ class EdgeMiddleware:
             if message["type"] == "http.response.start":
                 status["code"], status["sent"] = message["status"], True
                 message.setdefault("headers", [])
-                message["headers"] = [*message["headers"], (b"x-request-id", rid.encode())]
+                message["headers"] = [*message["headers"], (REQUEST_ID_HEADER.lower().encode(), rid.encode())]
             await send(message)
 
         too_large = ServiceError(errors.PAYLOAD_TOO_LARGE, f"request body exceeds {limit} bytes")
@@ -116,7 +128,7 @@ class JobCreated(BaseModel):
 class JobStatus(BaseModel):
     id: str
     status: str = Field(description="queued, running, done, failed or cancelled.")
-    stage: str = Field(description="Current stage: queued, text, mask, residual, decode, mro, export.")
+    stage: str = Field(description=f"Current stage: {', '.join(PROGRESS_STAGES)}.")
     progress: float = Field(ge=0, le=1)
     created_at: float
     finished_at: float | None
@@ -169,7 +181,7 @@ def create_app(runtime: Runtime) -> FastAPI:
         for e in exc.errors():
             loc = [str(p) for p in e.get("loc", ())]
             details.append({"loc": loc[1:] if loc[:1] == ["body"] else loc, "msg": e.get("msg", "invalid")})
-        return _error_response(ServiceError(errors.INVALID_REQUEST, "invalid request", details), rid_of(request))
+        return _error_response(invalid_request(details), rid_of(request))
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
@@ -255,19 +267,8 @@ def create_app(runtime: Runtime) -> FastAPI:
                 task.cancel()
 
     def file_response(motion: MotionFile) -> Response:
-        timing = ", ".join(f"{k};dur={v * 1000:.1f}" for k, v in motion.timings.items())
-        return Response(
-            motion.data,
-            media_type=motion.media_type,
-            headers={
-                "Content-Disposition": f'attachment; filename="{motion.filename}"',
-                "X-Omniskel-Seed": str(motion.seed),
-                "X-Omniskel-Model": motion.model_id,
-                "X-Omniskel-Frames": str(motion.frames),
-                "X-Omniskel-Fps": str(motion.fps),
-                "Server-Timing": timing,
-            },
-        )
+        headers = {name: value(motion) for name, value in FILE_HEADERS.items()}
+        return Response(motion.data, media_type=motion.media_type, headers=headers)
 
     @app.post(
         "/v1/generate",
@@ -422,14 +423,8 @@ def create_app(runtime: Runtime) -> FastAPI:
             CORSMiddleware,
             allow_origins=settings.cors_origins,
             allow_methods=["GET", "POST", "DELETE"],
-            allow_headers=["Authorization", "Content-Type", "Accept", "X-Request-Id", "X-Omniskel-Deadline-S"],
-            expose_headers=[
-                "X-Request-Id",
-                "X-Omniskel-Seed",
-                "X-Omniskel-Model",
-                "X-Omniskel-Frames",
-                "Server-Timing",
-            ],
+            allow_headers=["Authorization", "Content-Type", "Accept", REQUEST_ID_HEADER, "X-Omniskel-Deadline-S"],
+            expose_headers=[REQUEST_ID_HEADER, *FILE_HEADERS],
         )
     app.add_middleware(EdgeMiddleware, runtime=runtime)
     return app

@@ -13,16 +13,8 @@ import torch
 from omniskel.model.bundle import BundleError, make_random_bundle
 from omniskel.model.features import positions_from_features
 from omniskel.model.mask_transformer import cosine_schedule
-from omniskel.model.pipeline import (
-    STAGES,
-    GenerationRequest,
-    GenerationResult,
-    Pipeline,
-    RequestCancelledError,
-    RequestError,
-    SamplingOptions,
-    sample_tokens,
-)
+from omniskel.model.pipeline import GenerationResult, Pipeline, RequestCancelledError, sample_tokens
+from omniskel.model.request import PIPELINE_STAGES, GenerationRequest, RequestError, SamplingOptions
 from omniskel.model.skeleton import FOOT_JOINTS, PARENTS, Skeleton, presets, resolve_skeleton
 from omniskel.model.token_transformer import classifier_free_guidance
 
@@ -49,7 +41,7 @@ def mixed_requests(n: int) -> list[GenerationRequest]:
             skels[i % len(skels)],
             durations[i % 6],
             100 + i,
-            SamplingOptions(steps=[10, 5, 18][i % 3], guidance_mask=[4.0, 1.0][i % 2], top_k=[0.9, 0.5][i % 2]),
+            SamplingOptions(steps=[10, 5, 18][i % 3], guidance_mask=[4.0, 1.0][i % 2], filtered_out_fraction=[0.9, 0.5][i % 2]),
         )
         for i in range(n)
     ]
@@ -67,7 +59,7 @@ def test_result_shapes_exact_frames_and_bone_lengths(pipe):
         assert res.features.shape == (frames, 22, 21)
         assert res.tokens.shape == (math.ceil(frames / 4), 3)
         assert res.model_id == pipe.model_id and res.seed == req.seed
-        assert set(STAGES) | {"total"} == set(res.timings)
+        assert set(PIPELINE_STAGES) | {"total"} == set(res.timings)
         bones = np.linalg.norm(res.positions[:, 1:] - res.positions[:, list(PARENTS[1:])], axis=-1)
         # float32 positions: the error bound scales with how far from the origin the (untrained) motion goes
         atol = 4e-7 * max(1.0, float(np.abs(res.positions).max()))
@@ -156,7 +148,7 @@ def test_length_estimator_picks_a_duration_when_none_is_given(pipe):
         ({"seed": -1}, ["seed"]),
         ({"seed": True}, ["seed"]),
         ({"sampling": SamplingOptions(steps=0)}, ["sampling", "steps"]),
-        ({"sampling": SamplingOptions(top_k=1.0)}, ["sampling", "top_k"]),
+        ({"sampling": SamplingOptions(filtered_out_fraction=1.0)}, ["sampling", "filtered_out_fraction"]),
         ({"sampling": SamplingOptions(temperature=0.0)}, ["sampling", "temperature"]),
         ({"sampling": SamplingOptions(guidance_res=float("inf"))}, ["sampling", "guidance_res"]),
     ],
@@ -186,7 +178,7 @@ def test_cancel_between_stages_drops_only_that_request(pipe):
         cancel["flag"] = name == "residual"
 
     out = pipe.generate(reqs, on_stage=on_stage, should_cancel=lambda i: i == 2 and cancel["flag"])
-    assert stages == list(STAGES)
+    assert stages == list(PIPELINE_STAGES)
     assert isinstance(out[2], RequestCancelledError)
     for i in (0, 1, 3):
         np.testing.assert_array_equal(out[i].tokens, pipe.generate([reqs[i]])[0].tokens)
@@ -253,7 +245,7 @@ def test_benchmark_reports_stages_throughput_and_glue(pipe):
     report = run_pipeline_benchmark(pipe, batch_sizes=(1, 2), duration_s=1.0, repeats=1, log=lines.append)
     assert set(report["batches"]) == {1, 2}
     row = report["batches"][2]
-    assert set(STAGES) <= set(row) and 0 < row["network"] <= row["total"]
+    assert set(PIPELINE_STAGES) <= set(row) and 0 < row["network"] <= row["total"]
     assert row["throughput"] == pytest.approx(2 / row["total"]) and 0 <= row["glue_share"] < 1
     assert report["parameters"]["total"] > 0 and report["peak_memory_mb"] > 0
     assert any("req/s" in line for line in lines)
@@ -263,7 +255,7 @@ def test_benchmark_reports_stages_throughput_and_glue(pipe):
 
 @pytest.mark.parametrize("ext", [".bvh", ".json", ".npy"])
 def test_generate_to_file_writes_the_format_of_the_extension(pipe, tmp_path, ext):
-    from omniskel.model.generate import generate_to_file
+    from omniskel.model.generate_command import generate_to_file
 
     skel_file = tmp_path / "skel.json"
     skel_file.write_text('{"preset": "default", "scale": 1.1}')
@@ -276,7 +268,7 @@ def test_generate_to_file_writes_the_format_of_the_extension(pipe, tmp_path, ext
 
 
 def test_generate_to_file_names_bad_arguments(pipe, tmp_path):
-    from omniskel.model.generate import generate_to_file
+    from omniskel.model.generate_command import generate_to_file
     from omniskel.model.skeleton import SkeletonError
 
     with pytest.raises(ValueError, match="unknown extension"):
@@ -290,25 +282,25 @@ def test_generate_to_file_names_bad_arguments(pipe, tmp_path):
 def test_generate_command_prints_file_seed_and_time(tmp_path, capsys):
     import argparse
 
-    from omniskel.model import generate
+    from omniskel.model import generate_command
 
     make_random_bundle(tmp_path / "b", "tiny")
     parser = argparse.ArgumentParser()
-    generate.add_arguments(parser)
+    generate_command.add_arguments(parser)
     out = tmp_path / "wave.json"
     args = parser.parse_args(
         ["--text", "wave", "--out", str(out), "--duration", "2", "--seed", "7", "--bundle", str(tmp_path / "b")]
     )
-    assert generate.run(args) == 0
+    assert generate_command.run(args) == 0
     printed = capsys.readouterr().out
     assert str(out) in printed and "seed 7" in printed and "40 frames" in printed and out.is_file()
     bad = parser.parse_args(
         ["--text", "wave", "--out", str(out), "--preset", "hobbit", "--bundle", str(tmp_path / "b")]
     )
-    assert generate.run(bad) == 2
+    assert generate_command.run(bad) == 2
     assert "skeleton.preset" in capsys.readouterr().err
     missing = parser.parse_args(["--text", "wave", "--out", str(out), "--bundle", str(tmp_path / "nope")])
-    assert generate.run(missing) == 2
+    assert generate_command.run(missing) == 2
 
 
 def test_classifier_free_guidance_skips_the_unconditional_pass_only_when_every_scale_is_one():

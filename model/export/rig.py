@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..errors import InvalidInputError
 from ..kinematics import forward_kinematics, quat_slerp, solve_rotations
 from ..skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
 
@@ -23,12 +24,10 @@ NATIVE_FPS = 20
 OUTPUT_FPS: tuple[int, ...] = (20, 24, 25, 30, 50, 60)
 
 
-class ExportError(ValueError):
+class ExportError(InvalidInputError):
     """An export that cannot be written. `details` lists {"loc": [...], "msg": ...} like SkeletonError."""
 
-    def __init__(self, details: list[dict[str, Any]]):
-        self.details = details
-        super().__init__("invalid export: " + "; ".join(f"{'.'.join(map(str, d['loc']))}: {d['msg']}" for d in details))
+    summary = "invalid export"
 
 
 @dataclass(frozen=True)

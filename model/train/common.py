@@ -79,7 +79,7 @@ class TrainConfig:
 
 
 @dataclass
-class Runtime:
+class TrainProcess:
     rank: int
     world_size: int
     local_rank: int
@@ -94,7 +94,7 @@ class Runtime:
         return self.world_size > 1
 
 
-def init_runtime() -> Runtime:
+def init_runtime() -> TrainProcess:
     """Device auto-detection and, under torchrun, the process group (nccl on GPU, gloo on CPU)."""
     world_size = int(os.environ.get("WORLD_SIZE", "1"))
     rank, local_rank = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
@@ -105,15 +105,15 @@ def init_runtime() -> Runtime:
         device = torch.device("cpu")
     if world_size > 1 and not dist.is_initialized():
         dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
-    return Runtime(rank=rank, world_size=world_size, local_rank=local_rank, device=device)
+    return TrainProcess(rank=rank, world_size=world_size, local_rank=local_rank, device=device)
 
 
-def shutdown(rt: Runtime) -> None:
+def shutdown(rt: TrainProcess) -> None:
     if rt.distributed and dist.is_initialized():
         dist.destroy_process_group()
 
 
-def leave_together(rt: Runtime) -> None:
+def leave_together(rt: TrainProcess) -> None:
     """Barrier at the end of a finished run. Without it, a rank tore down its process group while rank 0
     still ran the final validation, and under CPU load it aborted at exit (gloo: "terminate called
     without an active exception")."""
@@ -121,7 +121,7 @@ def leave_together(rt: Runtime) -> None:
         dist.barrier()
 
 
-def wrap_ddp(model: nn.Module, rt: Runtime) -> nn.Module:
+def wrap_ddp(model: nn.Module, rt: TrainProcess) -> nn.Module:
     """DistributedDataParallel when several ranks run. Buffers are not broadcast: models whose buffers
     learn (EMA codebooks) keep them identical across ranks themselves."""
     if not rt.distributed:
@@ -130,7 +130,7 @@ def wrap_ddp(model: nn.Module, rt: Runtime) -> nn.Module:
     return nn.parallel.DistributedDataParallel(model, device_ids=device_ids, broadcast_buffers=False)
 
 
-def autocast(rt: Runtime, cfg: TrainConfig) -> contextlib.AbstractContextManager:
+def autocast(rt: TrainProcess, cfg: TrainConfig) -> contextlib.AbstractContextManager:
     """Mixed precision on GPUs: bf16 where supported, else fp16 (with `grad_scaler`); nothing on CPU."""
     if rt.device.type != "cuda" or not cfg.mixed_precision:
         return contextlib.nullcontext()
@@ -138,7 +138,7 @@ def autocast(rt: Runtime, cfg: TrainConfig) -> contextlib.AbstractContextManager
     return torch.autocast("cuda", dtype=dtype)
 
 
-def grad_scaler(rt: Runtime, cfg: TrainConfig) -> torch.amp.GradScaler:
+def grad_scaler(rt: TrainProcess, cfg: TrainConfig) -> torch.amp.GradScaler:
     fp16 = rt.device.type == "cuda" and cfg.mixed_precision and not torch.cuda.is_bf16_supported()
     return torch.amp.GradScaler("cuda", enabled=fp16)
 
@@ -184,7 +184,7 @@ def set_rng_state(state: dict[str, Any], data_rng: np.random.Generator) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def gather_objects(rt: Runtime, obj: Any) -> list[Any]:
+def gather_objects(rt: TrainProcess, obj: Any) -> list[Any]:
     """One object per rank, in rank order (on every rank)."""
     if not rt.distributed:
         return [obj]
@@ -207,7 +207,7 @@ def state_digest(model: nn.Module) -> str:
 
 def save_checkpoint(
     out_dir: Path,
-    rt: Runtime,
+    rt: TrainProcess,
     model: nn.Module,
     model_config: dict[str, Any],
     train_config: TrainConfig,
@@ -267,7 +267,7 @@ def load_normalizer(directory: Path) -> Normalizer:
 
 def load_checkpoint(
     directory: Path,
-    rt: Runtime,
+    rt: TrainProcess,
     model: nn.Module,
     optimizer: torch.optim.Optimizer,
     scheduler: torch.optim.lr_scheduler.LRScheduler,
@@ -298,7 +298,7 @@ def run_checkpoint(out_dir: Path, resume: bool, init_from: str | Path | None) ->
     return checkpoint
 
 
-def warm_start(model: nn.Module, weights: str | Path, rt: Runtime) -> None:
+def warm_start(model: nn.Module, weights: str | Path, rt: TrainProcess) -> None:
     """Start a new run from trained weights (`--init-from`: a checkpoint directory, or a .safetensors file
     such as a bundle's): the optimiser and schedule start fresh, so this continues training with a new
     budget, unlike `--resume`, which continues one run exactly. The architecture must match, except for parts
@@ -322,7 +322,7 @@ def warm_start(model: nn.Module, weights: str | Path, rt: Runtime) -> None:
 class RunLogger:
     """tqdm progress bar, TensorBoard scalars (when tensorboard is installed) and metrics.jsonl; rank 0 only."""
 
-    def __init__(self, out_dir: Path, rt: Runtime, start_step: int, max_steps: int, samples_per_step: int):
+    def __init__(self, out_dir: Path, rt: TrainProcess, start_step: int, max_steps: int, samples_per_step: int):
         self.active = rt.is_main
         self.samples_per_step = samples_per_step
         self.bar = tqdm(total=max_steps, initial=start_step, disable=not self.active, dynamic_ncols=True)

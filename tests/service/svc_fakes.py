@@ -8,15 +8,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from omniskel.model.pipeline import (
-    FPS,
-    STAGES,
-    GenerationRequest,
-    GenerationResult,
-    RequestCancelledError,
-    RequestError,
-    SamplingOptions,
-)
+from omniskel.model.pipeline import FPS, GenerationResult, RequestCancelledError
+from omniskel.model.request import PIPELINE_STAGES, GenerationRequest, RequestError, SamplingOptions
 
 
 class FakePipeline:
@@ -51,7 +44,7 @@ class FakePipeline:
         for i, r in enumerate(requests):
             if "bad" in r.text:
                 results[i] = RequestError([{"loc": ["text"], "msg": "fake bad request"}])
-        for stage in STAGES:
+        for stage in PIPELINE_STAGES:
             for i, r in enumerate(requests):
                 if results[i] is None and should_cancel is not None and should_cancel(i):
                     results[i] = RequestCancelledError(stage)
@@ -60,7 +53,7 @@ class FakePipeline:
                 break
             if on_stage is not None:
                 on_stage(stage)
-            if self.gate is not None and stage == STAGES[0]:
+            if self.gate is not None and stage == PIPELINE_STAGES[0]:
                 self.gate.wait(30)
             time.sleep(self.stage_s)
         for i, r in enumerate(requests):
@@ -92,7 +85,7 @@ class SlowPipeline:
         def staged(name: str) -> None:
             if on_stage is not None:
                 on_stage(name)
-            if self.gate is not None and name == STAGES[0]:
+            if self.gate is not None and name == PIPELINE_STAGES[0]:
                 self.gate.wait(30)
             time.sleep(self.stage_s)
 

@@ -91,7 +91,7 @@ def test_list_presets(tiny_server):
         ),
         (pb.GenerateRequest(text="walk", duration_s=30), "duration_s"),
         (pb.GenerateRequest(text="walk", fps=21), "fps"),
-        (pb.GenerateRequest(text="walk", seed=2**40), "seed"),
+        (pb.GenerateRequest(text="walk", seed=2**31), "seed"),
         (pb.GenerateRequest(text="walk", format=99), "format"),
     ],
 )

@@ -1,4 +1,6 @@
-"""One motion to one file: what `omniskel generate` runs (the CLI only parses arguments and prints)."""
+"""One motion to one file: the job `omniskel generate` runs (the CLI only parses arguments and prints). Its
+request flags and their limits come from model/request.py, so a bad value is refused while parsing, with the
+same message the pipeline and the service give."""
 
 from __future__ import annotations
 
@@ -6,25 +8,23 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .bundle import DEFAULT_BUNDLE, BundleError
-from .export import MotionClip, formats, write
-from .pipeline import GenerationRequest, GenerationResult, Pipeline, SamplingOptions
+from .motion_file import file_extensions, motion_file
+from .pipeline import GenerationResult, Pipeline
+from .request import DEFAULT_FPS, REQUEST_FIELDS, SAMPLING_FIELDS, GenerationRequest, RequestField, SamplingOptions
 from .skeleton import SkeletonError, resolve_skeleton
 from .text_encoder import TextEncoderError
-
-EXTRA_EXTENSIONS = {".npy": "npy"}  # positions only, (T, 22, 3) float32
 
 
 def output_format(out: str | Path) -> str:
     """Format name from the file extension (.bvh .glb .gltf .usdc .usda .json .npy)."""
     ext = Path(out).suffix.lower()
-    by_ext = {f.extension: name for name, f in formats().items()} | EXTRA_EXTENSIONS
+    by_ext = file_extensions()
     if ext not in by_ext:
         raise ValueError(f"--out: unknown extension {ext!r}; use one of {', '.join(sorted(by_ext))}")
     return by_ext[ext]
@@ -53,13 +53,14 @@ def generate_to_file(
     scale: float | None = None,
     duration_s: float | None = None,
     seed: int | None = None,
+    fps: int = DEFAULT_FPS,
     bundle: str | Path = DEFAULT_BUNDLE,
     sampling: SamplingOptions | None = None,
     pipeline: Pipeline | None = None,
 ) -> dict[str, Any]:
-    """Generate and write one motion (sampling None: the bundle's defaults). Returns {"out", "format", "seed",
-    "frames", "duration_s", "model_id", "seconds", "timings"}. Raises SkeletonError / RequestError / ValueError
-    with the offending field."""
+    """Generate and write one motion (sampling None: the bundle's defaults). Returns {"out", the file's
+    metadata (MotionFile.metadata: format, seed, frames, fps, ...), "seconds", "timings"}. Raises SkeletonError /
+    RequestError / ExportError / ValueError with the offending field."""
     start = time.perf_counter()
     fmt = output_format(out)
     skel = load_skeleton_arg(skeleton, preset, scale)
@@ -67,43 +68,60 @@ def generate_to_file(
     result = pipe.generate([GenerationRequest(text, skel, duration_s, seed, sampling)])[0]
     if not isinstance(result, GenerationResult):
         raise result
+    motion = motion_file(result, skel, fmt, fps)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    if fmt == "npy":
-        np.save(out, result.positions)
-    else:
-        out.write_bytes(write(MotionClip(result.positions, skel, seed=result.seed, model=result.model_id), fmt))
-    return {
-        "out": str(out),
-        "format": fmt,
-        "seed": result.seed,
-        "frames": result.frames,
-        "duration_s": result.duration_s,
-        "model_id": result.model_id,
-        "seconds": time.perf_counter() - start,
-        "timings": result.timings,
-    }
+    out.write_bytes(motion.data)
+    return {"out": str(out), **motion.metadata(), "seconds": time.perf_counter() - start, "timings": motion.timings}
 
 
 # ---- command line (wired into omniskel/cli.py as `generate`) ----
 
 
+def _flag_type(spec: RequestField) -> Callable[[str], Any]:
+    """An argparse type for a request field: the text as the field's type, checked as the pipeline checks it."""
+
+    def parse(text: str) -> Any:
+        try:
+            value = spec.type(text)
+        except ValueError:
+            kind = "an integer" if spec.type is int else "a number"
+            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
+        problem = spec.problem(value)
+        if problem is not None:
+            raise argparse.ArgumentTypeError(problem)
+        return value
+
+    parse.__name__ = spec.type.__name__  # argparse names the type in its "invalid ... value" message
+    return parse
+
+
+def _out_path(text: str) -> str:
+    try:
+        output_format(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _add_field(parser: Any, spec: RequestField, default: Any, required: bool = False) -> None:
+    parser.add_argument(spec.flag, dest=spec.name, type=_flag_type(spec), default=default, required=required,
+                        help=f"{spec.help}; {spec.limits()}")  # fmt: skip
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--text", required=True, help="what the character does")
-    parser.add_argument("--out", required=True, help="output file; format from the extension: " + ", ".join(
-        sorted({f.extension for f in formats().values()} | set(EXTRA_EXTENSIONS))))  # fmt: skip
+    for spec in REQUEST_FIELDS:
+        if spec.flag is not None:
+            _add_field(parser, spec, spec.default, required=not spec.nullable and spec.default is None)
+    parser.add_argument("--out", required=True, type=_out_path,
+                        help="output file; its extension picks the format: " + ", ".join(sorted(file_extensions())))  # fmt: skip
     parser.add_argument("--skeleton", default=None, help="skeleton JSON file (GET /v1/skeletons/schema)")
-    parser.add_argument("--preset", default=None, help="named skeleton instead of a file (default: default)")
-    parser.add_argument("--scale", type=float, default=None, help="uniform scale of the preset")
-    parser.add_argument("--duration", type=float, default=None, help="seconds, 0.5–9.8 (default: estimated)")
-    parser.add_argument("--seed", type=int, default=None, help="random seed (default: drawn and printed)")
+    parser.add_argument("--preset", default=None, help="named skeleton instead of a file; omitted: default")
+    parser.add_argument("--scale", type=float, default=None, help="uniform scale of the preset; omitted: 1")
     parser.add_argument("--bundle", default=str(DEFAULT_BUNDLE), help="model bundle directory")
-    sampling = parser.add_argument_group("sampling (default: the bundle's own, from its bundle.json)")
-    sampling.add_argument("--steps", type=int, default=None, help="masked-decoding steps")
-    sampling.add_argument("--guidance-mask", type=float, default=None, help="CFG scale, masked transformer")
-    sampling.add_argument("--guidance-res", type=float, default=None, help="CFG scale, residual transformer")
-    sampling.add_argument("--temperature", type=float, default=None)
-    sampling.add_argument("--top-k", type=float, default=None, help="share of codes filtered out")
+    sampling = parser.add_argument_group("sampling (omitted: the bundle's own, from its bundle.json)")
+    for spec in SAMPLING_FIELDS.values():
+        _add_field(sampling, spec, None)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -112,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         pipe = Pipeline.from_bundle(args.bundle)
         info = generate_to_file(args.text, args.out, skeleton=args.skeleton, preset=args.preset, scale=args.scale,
-                                duration_s=args.duration, seed=args.seed, pipeline=pipe,
+                                duration_s=args.duration_s, seed=args.seed, fps=args.fps, pipeline=pipe,
                                 sampling=replace(pipe.sampling, **given))  # fmt: skip
     except (ValueError, BundleError, TextEncoderError) as exc:  # SkeletonError and RequestError are ValueErrors
         print(f"error: {exc}", file=sys.stderr)

@@ -1,34 +1,62 @@
 """The request both adapters accept and the file both return: body validation, skeleton resolution, the engine
-call and the export, in one place so REST and gRPC give byte-identical files for the same request."""
+call and the export, in one place so REST and gRPC give byte-identical files for the same request. The body's
+fields and limits are model/request.py's REQUEST_FIELDS."""
 
 from __future__ import annotations
 
 import asyncio
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, Literal
+from dataclasses import fields, replace
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import AfterValidator, ConfigDict, Field, ValidationError, create_model
 
-from omniskel.model.export import ExportError, MotionClip, registry
-from omniskel.model.pipeline import MAX_DURATION_S, MAX_TEXT_CHARS, MIN_DURATION_S, GenerationRequest
-from omniskel.model.skeleton import SkeletonError, SkeletonSpec, resolve_skeleton, spec_errors
+from omniskel.model.errors import InvalidInputError, describe
+from omniskel.model.export import registry
+from omniskel.model.motion_file import MotionFile, motion_file
+from omniskel.model.request import DEFAULT_FORMAT, REQUEST_FIELDS, GenerationRequest, RequestField
+from omniskel.model.skeleton import SkeletonSpec, resolve_skeleton, spec_errors
 
 from . import errors
 from .engine import Engine
 from .errors import ServiceError
 
-FormatName = Literal["bvh", "glb", "gltf", "usdc", "usda", "json"]
-DEFAULT_FORMAT = "glb"
-SEED_MAX = 2**31 - 1
+
+def invalid_request(details: list[dict[str, Any]]) -> ServiceError:
+    """422 / INVALID_ARGUMENT; the message is the first problem (all of them are in the details)."""
+    more = f" (and {len(details) - 1} more)" if len(details) > 1 else ""
+    return ServiceError(errors.INVALID_REQUEST, describe(details[0]) + more, details)
 
 
-class GenerateBody(BaseModel):
-    """What to generate. The same fields as the gRPC GenerateRequest."""
+def _not_blank(value: str) -> str:
+    if not value.strip():
+        raise ValueError("must contain non-whitespace characters")
+    return value
 
+
+def _body_field(spec: RequestField) -> tuple[Any, Any]:
+    """(annotation, pydantic Field) of one request field, its limits as JSON Schema keywords."""
+    limits: dict[str, Any] = {}
+    if spec.choices:
+        annotation: Any = Literal[spec.choices]
+    elif spec.type is str:
+        annotation = Annotated[str, AfterValidator(_not_blank)]
+        limits = {"min_length": spec.bounds.low, "max_length": spec.bounds.high}
+    else:
+        annotation, bounds = spec.type, spec.bounds
+        limits = {"gt" if bounds.low_open else "ge": bounds.low, "lt" if bounds.high_open else "le": bounds.high}
+    if spec.nullable:
+        annotation = annotation | None
+    default = ... if not spec.nullable and spec.default is None else spec.default
+    return annotation, Field(default, description=spec.help, **limits)
+
+
+GenerateBody = create_model(
+    "GenerateBody",
+    __doc__="What to generate. The same fields as the gRPC GenerateRequest.",
     # strict: JSON types as the schema says (no "4" for 4, no false for 0), also inside the skeleton
-    model_config = ConfigDict(
+    __config__=ConfigDict(
         extra="forbid",
         strict=True,
         json_schema_extra={
@@ -43,33 +71,22 @@ class GenerateBody(BaseModel):
                 }
             ]
         },
-    )
-
-    text: str = Field(min_length=1, max_length=MAX_TEXT_CHARS, description="What the character does (English).")
-    skeleton: SkeletonSpec | None = Field(
-        None, description="Target skeleton (GET /v1/skeletons/schema); omitted = the 'default' preset."
-    )
-    duration_s: float | None = Field(
-        None, ge=MIN_DURATION_S, le=MAX_DURATION_S, description="Clip length; omitted = estimated from the text."
-    )
-    fps: Literal[20, 24, 25, 30, 50, 60] = Field(20, description="Frame rate of the file (the model runs at 20).")
-    seed: int | None = Field(None, ge=0, le=SEED_MAX, description="Same seed + request = same file; omitted = random.")
-    format: FormatName | None = Field(None, description="File format; omitted = from the Accept header, else glb.")
-
-    @field_validator("text")
-    @classmethod
-    def _not_blank(cls, value: str) -> str:
-        if not value.strip():
-            raise ValueError("must contain non-whitespace characters")
-        return value
+    ),
+    text=_body_field(REQUEST_FIELDS[0]),
+    skeleton=(
+        SkeletonSpec | None,
+        Field(None, description="Target skeleton (GET /v1/skeletons/schema); omitted = the 'default' preset."),
+    ),
+    **{spec.name: _body_field(spec) for spec in REQUEST_FIELDS[1:]},
+)
 
 
-def parse_body(data: Any) -> GenerateBody:
+def parse_body(data: Any) -> Any:
     """Validate a decoded body (the gRPC path; FastAPI validates REST bodies with the same model)."""
     try:
         return GenerateBody.model_validate(data)
     except ValidationError as exc:
-        raise ServiceError(errors.INVALID_REQUEST, "invalid request", spec_errors(exc)) from None
+        raise invalid_request(spec_errors(exc)) from None
 
 
 def _media_ranges(accept: str) -> list[tuple[str, float]]:
@@ -122,63 +139,35 @@ def negotiate_format(requested: str | None, accept: str | None) -> str:
     )
 
 
-@dataclass(frozen=True)
-class MotionFile:
-    """A finished generation as both adapters return it."""
-
-    data: bytes
-    format: str
-    media_type: str
-    extension: str
-    fps: int
-    frames: int  # frames in the file (at `fps`)
-    seed: int
-    model_id: str
-    duration_s: float
-    timings: dict[str, float]  # seconds: queue, the pipeline's stages, export, total
-
-    @property
-    def filename(self) -> str:
-        return f"omniskel-{self.seed}{self.extension}"
-
-
 async def generate_file(
     engine: Engine,
-    body: GenerateBody,
+    body: Any,
     fmt: str,
     deadline_s: float | None = None,
     on_stage: Callable[[str], None] | None = None,
 ) -> MotionFile:
-    """Resolve the skeleton, queue the generation, export the file. Raises ServiceError only."""
+    """Resolve the skeleton, queue the generation, export the file (its timings: queue, the pipeline's stages,
+    "pipeline" for their total, export, total). Raises ServiceError only."""
     started = time.monotonic()
     try:
         skeleton = resolve_skeleton(body.skeleton)
-    except SkeletonError as exc:
-        raise ServiceError(errors.INVALID_REQUEST, str(exc), exc.details) from None
-    request = GenerationRequest(text=body.text, skeleton=skeleton, duration_s=body.duration_s, seed=body.seed)
+    except InvalidInputError as exc:
+        raise invalid_request(exc.details) from None
+    carried = [
+        f.name for f in fields(GenerationRequest) if f.name in GenerateBody.model_fields and f.name != "skeleton"
+    ]
+    request = GenerationRequest(skeleton=skeleton, **{name: getattr(body, name) for name in carried})
     result = await engine.generate(request, deadline_s=deadline_s, on_stage=on_stage)
     if on_stage is not None:
         on_stage("export")
-    clip = MotionClip(positions=result.positions, skeleton=skeleton, seed=result.seed, model=result.model_id)
     export_started = time.monotonic()
     try:
         with engine.exporting():
-            exported = await asyncio.to_thread(registry.export, clip, fmt, body.fps)
-    except ExportError as exc:
-        raise ServiceError(errors.INVALID_REQUEST, str(exc), exc.details) from None
+            motion = await asyncio.to_thread(motion_file, result, skeleton, fmt, body.fps)
+    except InvalidInputError as exc:
+        raise invalid_request(exc.details) from None
     done = time.monotonic()
     engine.metrics.stage_duration.labels("export").observe(done - export_started)
-    timings = {k if k != "total" else "pipeline": v for k, v in result.timings.items()}
+    timings = {k if k != "total" else "pipeline": v for k, v in motion.timings.items()}
     timings.update(export=done - export_started, total=done - started)
-    return MotionFile(
-        data=exported.data,
-        format=exported.format.name,
-        media_type=exported.format.media_type,
-        extension=exported.format.extension,
-        fps=exported.fps,
-        frames=exported.frames,
-        seed=result.seed,
-        model_id=result.model_id,
-        duration_s=result.duration_s,
-        timings=timings,
-    )
+    return replace(motion, timings=timings)

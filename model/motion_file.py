@@ -1,0 +1,61 @@
+"""A finished generation as a file, and what every entry point reports about it (REST headers, the gRPC
+response, `omniskel generate`'s output): made once here, from the pipeline's result and the export registry."""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .export import MotionClip, export, formats
+from .pipeline import FPS, GenerationResult
+from .skeleton import Skeleton
+
+POSITIONS_FORMAT = "npy"  # the CLI's extra: joint positions only, (T, 22, 3) float32 at 20 fps
+POSITIONS_EXTENSION = ".npy"
+
+
+@dataclass(frozen=True)
+class MotionFile:
+    data: bytes
+    format: str
+    media_type: str
+    extension: str
+    fps: int
+    frames: int  # frames in the file (at `fps`)
+    seed: int
+    model_id: str
+    duration_s: float
+    timings: dict[str, float]  # seconds per stage; the service adds queue, export and its own total
+
+    @property
+    def filename(self) -> str:
+        return f"omniskel-{self.seed}{self.extension}"
+
+    def metadata(self) -> dict[str, Any]:
+        """Everything but the bytes and the timings, by the names the gRPC response and the CLI use."""
+        keys = ("format", "media_type", "filename", "seed", "frames", "fps", "model_id", "duration_s")
+        return {key: getattr(self, key) for key in keys}
+
+
+def motion_file(result: GenerationResult, skeleton: Skeleton, fmt: str, fps: int = FPS) -> MotionFile:
+    """Write `result` (on `skeleton`) as `fmt` at `fps`. ExportError names a bad format or frame rate."""
+    if fmt == POSITIONS_FORMAT:
+        buffer = io.BytesIO()
+        np.save(buffer, result.positions)
+        written = {"data": buffer.getvalue(), "format": fmt, "media_type": "application/octet-stream",
+                   "extension": POSITIONS_EXTENSION, "fps": FPS, "frames": result.frames}  # fmt: skip
+    else:
+        clip = MotionClip(positions=result.positions, skeleton=skeleton, seed=result.seed, model=result.model_id)
+        exported = export(clip, fmt, fps)
+        written = {"data": exported.data, "format": exported.format.name, "media_type": exported.format.media_type,
+                   "extension": exported.format.extension, "fps": exported.fps, "frames": exported.frames}  # fmt: skip
+    return MotionFile(**written, seed=result.seed, model_id=result.model_id, duration_s=result.duration_s,
+                      timings=dict(result.timings))  # fmt: skip
+
+
+def file_extensions() -> dict[str, str]:
+    """Extension → format name, for picking the format from an output path."""
+    return {f.extension: name for name, f in formats().items()} | {POSITIONS_EXTENSION: POSITIONS_FORMAT}
