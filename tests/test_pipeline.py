@@ -41,7 +41,9 @@ def mixed_requests(n: int) -> list[GenerationRequest]:
             skels[i % len(skels)],
             durations[i % 6],
             100 + i,
-            SamplingOptions(steps=[10, 5, 18][i % 3], guidance_mask=[4.0, 1.0][i % 2], filtered_out_fraction=[0.9, 0.5][i % 2]),
+            SamplingOptions(
+                steps=[10, 5, 18][i % 3], guidance_mask=[4.0, 1.0][i % 2], filtered_out_fraction=[0.9, 0.5][i % 2]
+            ),
         )
         for i in range(n)
     ]
