@@ -304,8 +304,8 @@ def make_random_bundle(
 
 def add_random_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="bundle directory to write")
-    parser.add_argument("--size", default="tiny", choices=SIZES)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--size", default="tiny", choices=SIZES, help="network sizes (configs/t2m/<size>.yaml)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random initialisation")
     parser.add_argument("--text-encoder", default=None,
                         help='JSON reference (default: hash for tiny, the packaged MiniLM otherwise)')  # fmt: skip
 

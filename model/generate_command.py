@@ -105,7 +105,8 @@ def _out_path(text: str) -> str:
 
 
 def _add_field(parser: Any, spec: RequestField, default: Any, required: bool = False) -> None:
-    parser.add_argument(spec.flag, dest=spec.name, type=_flag_type(spec), default=default, required=required,
+    parser.add_argument(spec.flag, dest=spec.name, metavar=spec.flag[2:].upper(), type=_flag_type(spec),
+                        default=default, required=required,
                         help=f"{spec.help}; {spec.limits()}")  # fmt: skip
 
 

@@ -9,29 +9,41 @@ import argparse
 import importlib
 import json
 import sys
+import typing
 from collections.abc import Callable
 from typing import Any
 
-# (command path, help, module, function adding arguments, function running the job)
-COMMANDS: list[tuple[tuple[str, ...], str, str, str, str]] = [
-    (("data", "build"), "Bandai corpus → SkeleMotion arrays (cached)", "omniskel.cli", "_data_build_args", "_data_build"),
-    (("train", "vae"), "train the SR-VAE (torchrun-ready)", "omniskel.model.train.vae", "add_train_arguments", "run_train"),
-    (("train", "tokens"), "tokenise the dataset with the frozen SR-VAE encoder", "omniskel.model.train.tokens", "add_arguments", "run"),
-    (("train", "mask"), "train the masked transformer", "omniskel.cli", "_t2m_args", "_train_mask"),
-    (("train", "res"), "train the residual transformer", "omniskel.cli", "_t2m_args", "_train_res"),
-    (("train", "length"), "train the length estimator", "omniskel.cli", "_t2m_args", "_train_length"),
-    (("train", "evaluator"), "train the project's text-motion evaluator", "omniskel.model.train.evaluator", "add_train_arguments", "run_train"),
-    (("bundle", "build"), "assemble a model bundle from trained parts", "omniskel.model.train.t2m", "add_bundle_arguments", "run_bundle"),
-    (("bundle", "random"), "a random-init bundle of a config size (tests, benchmarks)", "omniskel.model.bundle", "add_random_arguments", "run_random"),
-    (("generate",), "text + skeleton → motion file", "omniskel.model.generate_command", "add_arguments", "run"),
-    (("serve",), "REST + gRPC service on one batching engine", "omniskel.cli", "_serve_args", "_serve"),
-    (("eval", "vae"), "Table 1 analogue: SR-VAE cross-skeleton reconstruction", "omniskel.model.evaluation", "add_vae_arguments", "run_vae"),
-    (("eval", "t2m"), "Table 2 analogue: text-to-motion on canonical and random skeletons", "omniskel.model.evaluation", "add_t2m_arguments", "run_t2m"),
-    (("bench", "mro"), "Motion Restoration Optimizer timing", "omniskel.cli", "_bench_mro_args", "_bench_mro"),
-    (("bench", "pipeline"), "per-stage generation timing and throughput", "omniskel.model.bench_pipeline", "add_arguments", "run"),
-    (("bench", "export"), "file writing time per format", "omniskel.cli", "_bench_export_args", "_bench_export"),
-    (("bench", "serve"), "load generator against the service", "omniskel.cli", "_bench_serve_args", "_bench_serve"),
+# (command path, help, what it needs before it can run, module, function adding arguments, function running the job)
+COMMANDS: list[tuple[tuple[str, ...], str, str, str, str, str]] = [
+    (("data", "build"), "Bandai corpus → SkeleMotion arrays (cached)", "the Bandai corpus tarball (the config's `source`, ../shared/data/bandai)", "omniskel.cli", "_data_build_args", "_data_build"),
+    (("train", "vae"), "train the SR-VAE (torchrun-ready)", "a built dataset (`omniskel data build`)", "omniskel.model.train.vae", "add_train_arguments", "run_train"),
+    (("train", "tokens"), "tokenise the dataset with the frozen SR-VAE encoder", "a built dataset and a trained SR-VAE (`train vae`)", "omniskel.model.train.tokens", "add_arguments", "run"),
+    (("train", "mask"), "train the masked transformer", "`train tokens` output", "omniskel.cli", "_t2m_args", "_train_mask"),
+    (("train", "res"), "train the residual transformer", "`train tokens` output", "omniskel.cli", "_t2m_args", "_train_res"),
+    (("train", "length"), "train the length estimator", "`train tokens` output", "omniskel.cli", "_t2m_args", "_train_length"),
+    (("train", "evaluator"), "train the project's text-motion evaluator", "a built dataset (`omniskel data build`)", "omniskel.model.train.evaluator", "add_train_arguments", "run_train"),
+    (("bundle", "build"), "assemble a model bundle from trained parts", "trained SR-VAE, mask, res and length checkpoints (`train ...`)", "omniskel.model.train.t2m", "add_bundle_arguments", "run_bundle"),
+    (("bundle", "random"), "a random-init bundle of a config size (tests, benchmarks)", "nothing", "omniskel.model.bundle", "add_random_arguments", "run_random"),
+    (("generate",), "text + skeleton → motion file", "a model bundle (the bundled models/default, or --bundle)", "omniskel.model.generate_command", "add_arguments", "run"),
+    (("serve",), "REST + gRPC service on one batching engine", "a model bundle (the bundled models/default, --bundle or OMNISKEL_BUNDLE)", "omniskel.cli", "_serve_args", "_serve"),
+    (("eval", "vae"), "Table 1 analogue: SR-VAE cross-skeleton reconstruction", "a built dataset (`omniskel data build`) and a trained SR-VAE or bundle", "omniskel.model.evaluation", "add_vae_arguments", "run_vae"),
+    (("eval", "t2m"), "Table 2 analogue: text-to-motion on canonical and random skeletons", "a built dataset (`omniskel data build`) and a model bundle", "omniskel.model.evaluation", "add_t2m_arguments", "run_t2m"),
+    (("bench", "mro"), "Motion Restoration Optimizer timing", "nothing", "omniskel.cli", "_bench_mro_args", "_bench_mro"),
+    (("bench", "pipeline"), "per-stage generation timing and throughput", "nothing (random bundles unless --bundle)", "omniskel.model.bench_pipeline", "add_arguments", "run"),
+    (("bench", "export"), "file writing time per format", "nothing", "omniskel.cli", "_bench_export_args", "_bench_export"),
+    (("bench", "serve"), "load generator against the service", "nothing (a tiny random bundle unless --bundle or --url)", "omniskel.cli", "_bench_serve_args", "_bench_serve"),
 ]  # fmt: skip
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Every flag's help ends with its default, unless the default is None (the help says what omitting it
+    means)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        help_text = action.help or ""
+        if action.default not in (None, argparse.SUPPRESS) and action.option_strings and "%(default)" not in help_text:
+            help_text += " (default: %(default)s)"
+        return help_text
 
 
 def _print(result: Any) -> int:
@@ -40,10 +52,10 @@ def _print(result: Any) -> int:
 
 
 def _data_build_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", default="configs/data/bandai.yaml")
+    p.add_argument("--config", default="configs/data/bandai.yaml", help="dataset build config")
     p.add_argument("--source", default=None, help="corpus tarball (default: the config's `source`)")
-    p.add_argument("--out", default="data/skelemotion")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--out", default="data/skelemotion", help="dataset directory to write")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _data_build(args: argparse.Namespace) -> int:
@@ -73,15 +85,20 @@ def _train_t2m(kind: str) -> Callable[[argparse.Namespace], int]:
 _train_mask, _train_res, _train_length = (_train_t2m(kind) for kind in ("mask", "res", "length"))
 
 
+# `serve` flags: each sets the Settings field of its name (service/settings.py), over its OMNISKEL_* env var.
+SERVE_FLAGS = ("host", "http_port", "grpc_port", "bundle", "device", "max_batch_size", "max_wait_ms", "max_queue")
+
+
 def _serve_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--host", default=None)
-    p.add_argument("--http-port", type=int, default=None)
-    p.add_argument("--grpc-port", type=int, default=None)
-    p.add_argument("--bundle", default=None)
-    p.add_argument("--max-batch-size", type=int, default=None)
-    p.add_argument("--max-wait-ms", type=float, default=None)
-    p.add_argument("--max-queue", type=int, default=None)
-    p.add_argument("--device", default=None, choices=["auto", "cpu", "cuda"])
+    from omniskel.service.settings import ENV_PREFIX, Settings
+
+    for name in SERVE_FLAGS:
+        field = Settings.model_fields[name]
+        choices = typing.get_args(field.annotation) if typing.get_origin(field.annotation) is typing.Literal else None
+        kind = field.annotation if field.annotation in (int, float) else str
+        default = "unset" if field.default is None else field.default
+        p.add_argument(f"--{name.replace('_', '-')}", type=kind, choices=choices, default=None,
+                       help=f"{field.description} Setting {name}, env {ENV_PREFIX}{name.upper()} (default: {default})")  # fmt: skip
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -138,15 +155,21 @@ def _bench_serve(args: argparse.Namespace) -> int:
 
 def build_parser(selected: tuple[str, ...] | None = None) -> argparse.ArgumentParser:
     """The parser; argument definitions are imported only for the `selected` command."""
-    parser = argparse.ArgumentParser(prog="omniskel", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="omniskel", description=__doc__.splitlines()[0], formatter_class=HelpFormatter
+    )
     groups: dict[tuple[str, ...], Any] = {(): parser.add_subparsers(dest="command", required=True, metavar="COMMAND")}
-    for path, help_text, module, add_args, run in COMMANDS:
+    for path, help_text, needs, module, add_args, run in COMMANDS:
         for depth in range(1, len(path)):
             prefix = path[:depth]
             if prefix not in groups:
-                sub = groups[path[: depth - 1]].add_parser(path[depth - 1], help=f"{path[depth - 1]} jobs")
+                sub = groups[path[: depth - 1]].add_parser(
+                    path[depth - 1], help=f"{path[depth - 1]} jobs", formatter_class=HelpFormatter
+                )
                 groups[prefix] = sub.add_subparsers(dest=f"sub{depth}", required=True, metavar="JOB")
-        command = groups[path[:-1]].add_parser(path[-1], help=help_text)
+        command = groups[path[:-1]].add_parser(
+            path[-1], help=help_text, description=f"{help_text}. Needs: {needs}.", formatter_class=HelpFormatter
+        )
         if selected == path:
             getattr(importlib.import_module(module), add_args)(command)
             command.set_defaults(run=getattr(importlib.import_module(module), run))

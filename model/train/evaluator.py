@@ -165,10 +165,10 @@ def _content_accuracy(model: Evaluator, motions: MotionSet, contents: list[str])
 
 
 def add_train_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", default="configs/evaluator/small.yaml")
-    parser.add_argument("--data", default="data/skelemotion")
-    parser.add_argument("--out", default="runs/small")
-    parser.add_argument("--max-steps", type=int, default=None)
+    parser.add_argument("--config", default="configs/evaluator/small.yaml", help="evaluator config file")
+    parser.add_argument("--data", default="data/skelemotion", help="built dataset directory (omniskel data build)")
+    parser.add_argument("--out", default="runs/small", help="run directory; the evaluator goes to its evaluator/")
+    parser.add_argument("--max-steps", type=int, default=None, help="override the config's train.max_steps")
 
 
 def run_train(args: argparse.Namespace) -> int:

@@ -88,7 +88,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--vae", required=True, help="trained SR-VAE directory (a run's checkpoint/)")
     parser.add_argument("--data", required=True, help="built dataset directory (omniskel data build)")
     parser.add_argument("--out", required=True, help="token directory for `train mask|res|length`")
-    parser.add_argument("--splits", nargs="+", default=["train", "val", "test"])
+    parser.add_argument("--splits", nargs="+", default=["train", "val", "test"], help="dataset splits to tokenise")
 
 
 def run(args: argparse.Namespace) -> int:
