@@ -402,7 +402,7 @@ class Engine:
             kind = errors.DEADLINE_EXCEEDED if reason == "deadline" else errors.CANCELLED
             error = ServiceError(kind, f"dropped between pipeline stages ({reason})")
         elif isinstance(result, RequestError):
-            error = ServiceError(errors.INVALID_REQUEST, str(result), result.details)
+            error = errors.invalid_request(result.details)
         elif _is_oom(result):
             self._single_ooms += 1
             error = ServiceError(

@@ -16,6 +16,8 @@ from google.rpc import error_details_pb2, status_pb2
 from grpc_status import rpc_status
 from pydantic import BaseModel, Field
 
+from omniskel.model.errors import describe
+
 # gRPC carries the status in trailing metadata, which clients cap at 8 KiB by default (base64 adds a third):
 # keep the message and the field violations well below that.
 GRPC_MESSAGE_CHARS = 512
@@ -105,6 +107,13 @@ class ServiceError(Exception):
         )
         status = status_pb2.Status(code=self.kind.grpc_status.value[0], message=message, details=packed)
         return rpc_status.to_status(status)
+
+
+def invalid_request(details: list[dict[str, Any]]) -> ServiceError:
+    """422 / INVALID_ARGUMENT for input that names its problems: the message is the first problem, the same on
+    REST and gRPC (all of them are in the details and the BadRequest field violations)."""
+    more = f" (and {len(details) - 1} more)" if len(details) > 1 else ""
+    return ServiceError(INVALID_REQUEST, describe(details[0]) + more, details)
 
 
 class ErrorDetail(BaseModel):

@@ -21,10 +21,10 @@ from omniskel.model.request import DEFAULT_FORMAT, REQUEST_FIELDS
 from omniskel.model.skeleton import preset_descriptions, presets
 
 from . import errors
-from .errors import ServiceError
+from .errors import ServiceError, invalid_request
 from .grpc_gen import motion_pb2, motion_pb2_grpc
 from .jobs import progress_of
-from .request_to_file import generate_file, invalid_request, parse_body
+from .request_to_file import generate_file, parse_body
 from .runtime import Runtime, request_id
 
 log = logging.getLogger("omniskel.grpc")

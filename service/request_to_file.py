@@ -12,7 +12,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, ConfigDict, Field, ValidationError, create_model
 
-from omniskel.model.errors import InvalidInputError, describe
+from omniskel.model.errors import InvalidInputError
 from omniskel.model.export import registry
 from omniskel.model.motion_file import MotionFile, motion_file
 from omniskel.model.request import DEFAULT_FORMAT, REQUEST_FIELDS, GenerationRequest, RequestField
@@ -20,13 +20,7 @@ from omniskel.model.skeleton import SkeletonSpec, resolve_skeleton, spec_errors
 
 from . import errors
 from .engine import Engine
-from .errors import ServiceError
-
-
-def invalid_request(details: list[dict[str, Any]]) -> ServiceError:
-    """422 / INVALID_ARGUMENT; the message is the first problem (all of them are in the details)."""
-    more = f" (and {len(details) - 1} more)" if len(details) > 1 else ""
-    return ServiceError(errors.INVALID_REQUEST, describe(details[0]) + more, details)
+from .errors import ServiceError, invalid_request
 
 
 def _not_blank(value: str) -> str:

@@ -1,6 +1,6 @@
 # Default sampling options of the bundled model (models/default, `omniskel bundle build --sampling <this file>`).
-# Fields not given keep the paper's / MoMask's settings (SamplingOptions in model/pipeline.py: 10 steps,
-# temperature 1, top-k filter 0.9).
+# Fields not given keep the paper's / MoMask's settings (SamplingOptions in model/request.py: 10 steps,
+# temperature 1, filtered_out_fraction 0.9, MoMask's top-k filter).
 #
 # Chosen on generations from `train` captions (never `test`), canonical skeleton, 10 clips per action, scored by
 # the project evaluator's action accuracy (runs of 2026-12-17, session 7's bundle):
@@ -18,7 +18,7 @@
 # project evaluator; runs/s8/choose_sampling.py): no other knob moved R-precision or FID beyond the noise of
 # about ±0.015, so the rest stays at the paper's settings.
 #
-#   steps, guidance m / r, temperature, top-k filter   R-precision top-3 canonical / random   FID canonical / random
+#   steps, guidance m / r, temperature, filtered out   R-precision top-3 canonical / random   FID canonical / random
 #   10, 2 / 1, 1.0, 0.9 (these)                         0.841 / 0.825                          0.278 / 0.231
 #   10, 2 / 1, 0.8, 0.9                                 0.838 / 0.828                          0.280 / 0.226
 #   10, 2 / 1, 0.6, 0.9                                 0.816 / 0.825                          0.277 / 0.227

@@ -1,0 +1,244 @@
+"""The request contract (model/request.py) holds on every entry point: each limit walked at its edge, just inside
+and just outside, through the pipeline's validation (and the model's file path for fps and format), REST with a
+real HTTP client, gRPC with a real client and `omniskel generate`'s argument parsing. A value one entry point
+accepts and another refuses fails here. The docs that cannot import the contract are checked against it."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import grpc
+import numpy as np
+import pytest
+
+from omniskel.cli import build_parser
+from omniskel.model.motion_file import motion_file
+from omniskel.model.pipeline import GenerationResult
+from omniskel.model.request import (
+    DURATION_RANGE_S,
+    FORMATS,
+    PIPELINE_STAGES,
+    REQUEST_FIELDS,
+    SAMPLING_FIELDS,
+    SEED_RANGE,
+    TEXT_LENGTH,
+    GenerationRequest,
+    SamplingOptions,
+    validate_request,
+)
+from omniskel.model.skeleton import presets
+from omniskel.service.grpc_gen import motion_pb2 as pb
+from omniskel.service.grpc_gen import motion_pb2_grpc
+from omniskel.service.jobs import PROGRESS_STAGES
+from omniskel.service.rest import FILE_HEADERS
+
+ROOT = Path(__file__).resolve().parents[2]
+BASE = {"text": "a person walks forward", "duration_s": 1.0, "seed": 1}
+MIN_DURATION, MAX_DURATION = DURATION_RANGE_S.low, DURATION_RANGE_S.high
+
+
+def below(x: float) -> float:
+    return math.nextafter(x, -math.inf)
+
+
+def above(x: float) -> float:
+    return math.nextafter(x, math.inf)
+
+
+# (field, value, accepted): every limit of the service request, just inside and just outside
+REQUEST_CASES = [
+    ("text", "", False),
+    ("text", "   ", False),
+    ("text", "x" * int(TEXT_LENGTH.low), True),
+    ("text", "x" * int(TEXT_LENGTH.high), True),
+    ("text", "x" * (int(TEXT_LENGTH.high) + 1), False),
+    ("duration_s", below(MIN_DURATION), False),
+    ("duration_s", MIN_DURATION, True),
+    ("duration_s", MAX_DURATION, True),
+    ("duration_s", above(MAX_DURATION), False),
+    ("seed", int(SEED_RANGE.low) - 1, False),
+    ("seed", int(SEED_RANGE.low), True),
+    ("seed", int(SEED_RANGE.high), True),
+    ("seed", int(SEED_RANGE.high) + 1, False),
+    *[("fps", fps, True) for fps in REQUEST_FIELDS[2].choices],
+    ("fps", 19, False),
+    ("fps", 21, False),
+    ("fps", 61, False),
+    *[("format", name, True) for name in FORMATS],
+    ("format", "fbx", False),
+]
+# The service takes no sampling options: these limits hold on the pipeline and the CLI.
+SAMPLING_CASES = [
+    ("steps", 0, False),
+    ("steps", 1, True),
+    ("steps", 50, True),
+    ("steps", 51, False),
+    ("guidance_mask", below(0.0), False),
+    ("guidance_mask", 0.0, True),
+    ("guidance_mask", 50.0, True),
+    ("guidance_res", above(50.0), False),
+    ("temperature", 0.0, False),
+    ("temperature", above(0.0), True),
+    ("temperature", 10.0, True),
+    ("temperature", above(10.0), False),
+    ("filtered_out_fraction", below(0.0), False),
+    ("filtered_out_fraction", 0.0, True),
+    ("filtered_out_fraction", below(1.0), True),
+    ("filtered_out_fraction", 1.0, False),
+]
+FILE_FIELDS = ("fps", "format")  # read by the export, not by the pipeline
+
+
+def case_id(case: tuple) -> str:
+    field, value, accepted = case
+    shown = f"{len(value)} chars {value[:1]!r}" if isinstance(value, str) and field == "text" else repr(value)
+    return f"{field}={shown}-{'in' if accepted else 'out'}"
+
+
+@pytest.fixture(scope="module")
+def server(tiny_pipeline):
+    """The real app and gRPC server on the tiny random bundle (no warm-up: only validation is asked of it)."""
+    from conftest import RunningServer
+
+    from omniskel.service.settings import Settings
+
+    running = RunningServer(
+        Settings(host="127.0.0.1", http_port=0, grpc_port=0, log_level="warning", warmup=False),
+        pipeline=tiny_pipeline,
+    )
+    running.wait_ready()
+    yield running
+    running.stop()
+
+
+# ---- the entry points: each says whether it accepts `field = value`, and with which message it refuses ----
+
+
+def pipeline_verdict(pipeline, field: str, value) -> tuple[bool, str | None]:
+    if field in FILE_FIELDS:  # the model's file path, as the CLI and the service write files
+        standing = np.repeat(presets()["default"].rest_positions()[None].astype(np.float32), 20, axis=0)
+        result = GenerationResult(standing, 20, 1.0, 1, {}, "model")
+        fmt, fps = (value, 20) if field == "format" else ("bvh", value)
+        try:
+            motion_file(result, presets()["default"], fmt, fps)
+        except ValueError as exc:
+            return False, str(exc)
+        return True, None
+    if field in SAMPLING_FIELDS:
+        request = GenerationRequest(BASE["text"], presets()["default"], sampling=SamplingOptions(**{field: value}))
+    else:
+        request = GenerationRequest(**{**BASE, field: value}, skeleton=presets()["default"])
+    errors = validate_request(request, pipeline.max_frames)
+    return not errors, errors[0]["msg"] if errors else None
+
+
+def rest_verdict(server, field: str, value) -> tuple[bool, str | None]:
+    with server.client() as client:
+        response = client.post("/v1/generate", json={**BASE, "format": "bvh", field: value})
+    assert response.status_code in (200, 422), response.text
+    if response.status_code == 200:
+        return True, None
+    error = response.json()["error"]
+    assert error["details"][0]["loc"][0] == field
+    return False, error["message"]
+
+
+def grpc_verdict(server, field: str, value) -> tuple[bool, str | None]:
+    body = {**BASE, "format": pb.FORMAT_BVH, field: value}
+    if field == "format":
+        body["format"] = pb.Format.Value(f"FORMAT_{value.upper()}") if value in FORMATS else 99
+    try:
+        request = pb.GenerateRequest(**body)
+    except ValueError:  # the proto type cannot carry it (e.g. a negative uint32): refused by the client
+        return False, None
+    stub = motion_pb2_grpc.MotionServiceStub(grpc.insecure_channel(server.grpc_target))
+    try:
+        stub.Generate(request, timeout=60)
+    except grpc.RpcError as exc:
+        assert exc.code() == grpc.StatusCode.INVALID_ARGUMENT, exc.details()
+        return False, exc.details()
+    return True, None
+
+
+def cli_verdict(field: str, value, tmp_path: Path) -> tuple[bool, str | None]:
+    flags = {spec.name: spec.flag for spec in (*REQUEST_FIELDS, *SAMPLING_FIELDS.values())}
+    args = {"--text": BASE["text"], "--out": str(tmp_path / "walk.bvh")}
+    if field == "format":
+        args["--out"] = str(tmp_path / f"walk.{value}")
+    else:
+        args[flags[field]] = value if isinstance(value, str) else repr(value)
+    argv = ["generate", *[f"{flag}={text}" for flag, text in args.items()]]  # "=": "-1" is a value, not a flag
+    try:
+        build_parser(("generate",)).parse_args(argv)
+    except SystemExit as exit_:
+        assert exit_.code == 2
+        return False, None
+    return True, None
+
+
+@pytest.mark.parametrize(("field", "value", "accepted"), REQUEST_CASES, ids=map(case_id, REQUEST_CASES))
+def test_every_entry_point_draws_each_request_limit_at_the_same_place(
+    server, tiny_pipeline, tmp_path, capsys, field, value, accepted
+):
+    assert tiny_pipeline.max_frames == round(MAX_DURATION * 20)  # the bundle allows the contract's longest clip
+    verdicts = {
+        "pipeline": pipeline_verdict(tiny_pipeline, field, value),
+        "rest": rest_verdict(server, field, value),
+        "grpc": grpc_verdict(server, field, value),
+        "cli": cli_verdict(field, value, tmp_path),
+    }
+    assert {name: ok for name, (ok, _) in verdicts.items()} == dict.fromkeys(verdicts, accepted)
+    rest_message, grpc_message = verdicts["rest"][1], verdicts["grpc"][1]
+    if not accepted and grpc_message is not None and field != "format":  # (gRPC sends an unknown enum number)
+        assert grpc_message == rest_message and rest_message.startswith(f"{field}: ")  # the first violation
+    if not accepted and field not in FILE_FIELDS:  # the CLI refuses with the pipeline's words
+        assert verdicts["pipeline"][1] in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("field", "value", "accepted"), SAMPLING_CASES, ids=map(case_id, SAMPLING_CASES))
+def test_pipeline_and_cli_draw_each_sampling_limit_at_the_same_place(
+    tiny_pipeline, tmp_path, capsys, field, value, accepted
+):
+    pipeline_ok, message = pipeline_verdict(tiny_pipeline, field, value)
+    assert (pipeline_ok, cli_verdict(field, value, tmp_path)[0]) == (accepted, accepted)
+    if not accepted:
+        assert message in capsys.readouterr().err
+
+
+def test_the_request_fields_are_the_rest_body_and_the_proto_request():
+    from omniskel.service.request_to_file import GenerateBody
+
+    assert list(GenerateBody.model_fields) == ["text", "skeleton", *[spec.name for spec in REQUEST_FIELDS[1:]]]
+    assert set(pb.GenerateRequest.DESCRIPTOR.fields_by_name) == set(GenerateBody.model_fields)
+    assert tuple(v.name.removeprefix("FORMAT_").lower() for v in pb.Format.DESCRIPTOR.values[1:]) == FORMATS
+
+
+def test_the_proto_comments_state_the_contract():
+    proto = (ROOT / "proto" / "omniskel" / "v1" / "motion.proto").read_text()
+    request = proto[proto.index("message GenerateRequest {") : proto.index("message GenerateResponse {")]
+    for spec in REQUEST_FIELDS:  # the field's line, or the comment lines just above it
+        field_line = re.search(rf"^(?:\s*//.*\n)*.*\b{spec.name} = \d+;.*$", request, re.MULTILINE)
+        assert field_line is not None and spec.limits() in field_line.group(0), spec.name
+    assert f"// {', '.join(PROGRESS_STAGES)}\n" in proto  # Progress.stage
+    timings = ", ".join(("queue", *PIPELINE_STAGES, "pipeline"))
+    assert f"// seconds: {timings} (their sum), export, total\n" in proto
+
+
+def test_the_readme_states_the_limits():
+    readme = (ROOT / "README.md").read_text()
+    for spec in REQUEST_FIELDS:
+        assert f"| `{spec.name}` | {spec.limits()} |" in readme, spec.name
+
+
+def test_cors_exposes_every_header_a_file_response_sets(start_server, tiny_pipeline):
+    server = start_server(pipeline=tiny_pipeline, warmup=False, cors_origins=["http://studio.test"])
+    with server.client() as client:
+        response = client.post("/v1/generate", json=BASE, headers={"Origin": "http://studio.test"})
+    assert response.status_code == 200
+    exposed = {h.strip().lower() for h in response.headers["access-control-expose-headers"].split(",")}
+    set_by_us = {name.lower() for name in response.headers if name.lower().startswith("x-")} | {
+        name.lower() for name in FILE_HEADERS
+    }
+    assert set_by_us <= exposed and "x-omniskel-fps" in exposed
