@@ -52,3 +52,44 @@ def test_generate_writes_the_file_and_reports_errors(tmp_path):
     assert bad.returncode == 2 and ".bvh" in bad.stderr
     bad = run("generate", "--text", "x", "--bundle", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.bvh"))
     assert bad.returncode == 2 and "bundle" in bad.stderr and "Traceback" not in bad.stderr
+
+
+# Their flags get help texts on other branches (issue 20); drop a command from here once its flags all have one.
+HELP_PENDING = {("eval", "vae"), ("eval", "t2m"), ("bench", "mro"), ("bench", "pipeline"), ("bench", "export"),
+                ("bench", "serve")}  # fmt: skip
+
+
+def _command_parser(path: tuple[str, ...]):
+    import argparse
+
+    from omniskel.cli import build_parser
+
+    parser = build_parser(path)
+    for word in path:
+        parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[word]
+    return parser
+
+
+def test_every_flag_has_a_help_text_and_every_command_says_what_it_needs():
+    import argparse
+
+    from omniskel.cli import COMMANDS
+
+    for path, *_ in COMMANDS:
+        parser = _command_parser(path)
+        assert "Needs: " in parser.description, path
+        if path in HELP_PENDING:
+            continue
+        flags = [a for a in parser._actions if not isinstance(a, argparse._HelpAction)]
+        assert flags and all(a.help for a in flags), (path, [a.option_strings for a in flags if not a.help])
+        assert "(default: " in parser.format_help() or all(a.default is None for a in flags), path
+
+
+def test_serve_help_names_the_setting_and_env_var_of_each_flag():
+    from omniskel.cli import SERVE_FLAGS
+    from omniskel.service.settings import Settings
+
+    help_text = " ".join(_command_parser(("serve",)).format_help().split())
+    for name in SERVE_FLAGS:
+        description = " ".join(Settings.model_fields[name].description.split())
+        assert f"{description} Setting {name}, env OMNISKEL_{name.upper()}" in help_text, name
