@@ -51,21 +51,21 @@ def generate_to_file(
     skeleton: str | Path | None = None,
     preset: str | None = None,
     scale: float | None = None,
-    duration_s: float | None = None,
-    seed: int | None = None,
     fps: int = DEFAULT_FPS,
     bundle: str | Path = DEFAULT_BUNDLE,
     sampling: SamplingOptions | None = None,
     pipeline: Pipeline | None = None,
+    **request: Any,
 ) -> dict[str, Any]:
-    """Generate and write one motion (sampling None: the bundle's defaults). Returns {"out", the file's
-    metadata (MotionFile.metadata: format, seed, frames, fps, ...), "seconds", "timings"}. Raises SkeletonError /
-    RequestError / ExportError / ValueError with the offending field."""
+    """Generate and write one motion; `request` holds the other GenerationRequest fields (duration_s, seed, …;
+    sampling None: the bundle's defaults). Returns {"out", the file's metadata (MotionFile.metadata: format,
+    seed, frames, fps, …), "seconds", "timings"}. Raises SkeletonError / RequestError / ExportError / ValueError
+    with the offending field."""
     start = time.perf_counter()
     fmt = output_format(out)
     skel = load_skeleton_arg(skeleton, preset, scale)
     pipe = pipeline or Pipeline.from_bundle(bundle)
-    result = pipe.generate([GenerationRequest(text, skel, duration_s, seed, sampling)])[0]
+    result = pipe.generate([GenerationRequest(text=text, skeleton=skel, sampling=sampling, **request)])[0]
     if not isinstance(result, GenerationResult):
         raise result
     motion = motion_file(result, skel, fmt, fps)
@@ -128,11 +128,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Prints where the file went, the seed and the time taken; bad input → a one-line error, exit 2."""
     given = {f.name: getattr(args, f.name) for f in fields(SamplingOptions) if getattr(args, f.name) is not None}
+    request = {spec.name: getattr(args, spec.name) for spec in REQUEST_FIELDS if spec.flag is not None}
     try:
         pipe = Pipeline.from_bundle(args.bundle)
-        info = generate_to_file(args.text, args.out, skeleton=args.skeleton, preset=args.preset, scale=args.scale,
-                                duration_s=args.duration_s, seed=args.seed, fps=args.fps, pipeline=pipe,
-                                sampling=replace(pipe.sampling, **given))  # fmt: skip
+        info = generate_to_file(out=args.out, skeleton=args.skeleton, preset=args.preset, scale=args.scale,
+                                pipeline=pipe, sampling=replace(pipe.sampling, **given), **request)  # fmt: skip
     except (ValueError, BundleError, TextEncoderError) as exc:  # SkeletonError and RequestError are ValueErrors
         print(f"error: {exc}", file=sys.stderr)
         return 2

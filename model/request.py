@@ -182,9 +182,11 @@ def validate_request(request: Any, max_frames: int, fps: int = DEFAULT_FPS) -> l
     duration = DURATION_FIELD
     if max_frames / fps < DURATION_RANGE_S.high:
         duration = replace(DURATION_FIELD, bounds=Bounds(DURATION_RANGE_S.low, max_frames / fps))
+    carried = {f.name for f in fields(GenerationRequest)}
+    checked = [duration if spec is DURATION_FIELD else spec for spec in REQUEST_FIELDS if spec.name in carried]
     errors = [
         {"loc": [spec.name], "msg": problem}
-        for spec in (TEXT_FIELD, duration, SEED_FIELD)
+        for spec in checked
         if (problem := spec.problem(getattr(request, spec.name))) is not None
     ]
     skel = request.skeleton

@@ -22,12 +22,13 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from omniskel import __version__
 from omniskel.model.export import registry
+from omniskel.model.motion_file import MotionFile
 from omniskel.model.skeleton import preset_descriptions, presets, skeleton_json_schema
 
 from . import errors
 from .errors import ErrorResponse, ServiceError, invalid_request
 from .jobs import PROGRESS_STAGES
-from .request_to_file import GenerateBody, MotionFile, generate_file, negotiate_format
+from .request_to_file import GenerateBody, generate_file, negotiate_format
 from .runtime import Runtime, request_id
 from .settings import PROBE_PATHS
 
