@@ -3,10 +3,11 @@
 Every entry point derives from this module: the pipeline's validation (`validate_request` below), the REST body
 and the gRPC adapter (service/request_to_file.py, service/grpc_server.py), the flags of `omniskel generate`
 (model/generate_command.py); the proto's comments and the README's limits are checked against it by
-tests/test_request_contract.py, which also walks every limit at its edge on every entry point.
+tests/service/test_request_contract.py, which also walks every limit at its edge on every entry point.
 
-A new field of the service request is a `RequestField` in REQUEST_FIELDS (plus a `GenerationRequest` field when
-the pipeline reads it) and a field of GenerateRequest in proto/omniskel/v1/motion.proto.
+A new field of the request is a `RequestField` in REQUEST_FIELDS (plus a `GenerationRequest` field when the
+pipeline reads it, and its use in model/pipeline.py) and a field of GenerateRequest in
+proto/omniskel/v1/motion.proto; the REST body, the gRPC mapping, the CLI flag and the validation follow.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 from .config import dataclass_from_dict
 from .errors import InvalidInputError
 from .export import OUTPUT_FPS, formats
+from .export.rig import NATIVE_FPS
 from .skeleton import NUM_JOINTS, Skeleton
 
 # The batched pipeline's stages in the order they run (the keys of GenerationResult.timings besides "total").
@@ -27,7 +29,7 @@ PIPELINE_STAGES = ("text", "length", "mask", "residual", "decode", "mro")
 
 FORMATS: tuple[str, ...] = tuple(formats())  # the export registry's names
 DEFAULT_FORMAT = "glb"
-DEFAULT_FPS = 20  # the model's own frame rate: no resampling
+DEFAULT_FPS = NATIVE_FPS  # the model's own frame rate: no resampling
 
 
 @dataclass(frozen=True)

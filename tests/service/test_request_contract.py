@@ -212,6 +212,8 @@ def test_the_request_fields_are_the_rest_body_and_the_proto_request():
 
     assert list(GenerateBody.model_fields) == ["text", "skeleton", *[spec.name for spec in REQUEST_FIELDS[1:]]]
     assert set(pb.GenerateRequest.DESCRIPTOR.fields_by_name) == set(GenerateBody.model_fields)
+    refused = {field for field, _, accepted in REQUEST_CASES + SAMPLING_CASES if not accepted}
+    assert refused == {spec.name for spec in (*REQUEST_FIELDS, *SAMPLING_FIELDS.values())}  # each has its edges
     assert tuple(v.name.removeprefix("FORMAT_").lower() for v in pb.Format.DESCRIPTOR.values[1:]) == FORMATS
 
 
