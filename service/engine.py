@@ -23,16 +23,8 @@ from typing import Protocol
 
 import torch
 
-from omniskel.model.pipeline import (
-    FPS,
-    MAX_DURATION_S,
-    GenerationRequest,
-    GenerationResult,
-    Pipeline,
-    RequestCancelledError,
-    RequestError,
-    SamplingOptions,
-)
+from omniskel.model.pipeline import FPS, GenerationResult, Pipeline, RequestCancelledError
+from omniskel.model.request import DURATION_RANGE_S, GenerationRequest, RequestError, SamplingOptions
 from omniskel.model.restoration import restoration_from_dict
 from omniskel.model.skeleton import presets
 
@@ -153,7 +145,7 @@ class Engine:
     async def _warm_up(self) -> None:
         skeleton = presets()["default"]
         for edge in self.settings.length_buckets_s:
-            request = GenerationRequest(WARMUP_TEXT, skeleton, duration_s=min(edge, MAX_DURATION_S), seed=0)
+            request = GenerationRequest(WARMUP_TEXT, skeleton, duration_s=min(edge, DURATION_RANGE_S.high), seed=0)
             started = time.monotonic()
             await self._submit(request, deadline_s=max(600.0, self.settings.default_deadline_s), on_stage=None)
             log.info("warm-up %.1f s clip: %.2f s", request.duration_s, time.monotonic() - started)
@@ -412,7 +404,7 @@ class Engine:
             kind = errors.DEADLINE_EXCEEDED if reason == "deadline" else errors.CANCELLED
             error = ServiceError(kind, f"dropped between pipeline stages ({reason})")
         elif isinstance(result, RequestError):
-            error = ServiceError(errors.INVALID_REQUEST, str(result), result.details)
+            error = errors.invalid_request(result.details)
         elif _is_oom(result):
             self._single_ooms += 1
             error = ServiceError(

@@ -8,7 +8,8 @@ from omniskel.bench.mro import run_mro_benchmark
 from omniskel.bench.pipeline import run_pipeline_benchmark
 from omniskel.model.bundle import make_random_bundle
 from omniskel.model.export import formats
-from omniskel.model.pipeline import STAGES, Pipeline
+from omniskel.model.pipeline import Pipeline
+from omniskel.model.request import PIPELINE_STAGES
 
 
 def test_mro_benchmark_runs_and_reports():
@@ -24,7 +25,7 @@ def test_pipeline_benchmark_reports_stages_throughput_and_glue(tmp_path):
     report = run_pipeline_benchmark(pipe, batch_sizes=(1, 2), duration_s=1.0, repeats=1, log=lines.append)
     assert set(report["batches"]) == {1, 2}
     row = report["batches"][2]
-    assert set(STAGES) <= set(row) and 0 < row["network"] <= row["total"]
+    assert set(PIPELINE_STAGES) <= set(row) and 0 < row["network"] <= row["total"]
     assert row["throughput"] == pytest.approx(2 / row["total"]) and 0 <= row["glue_share"] < 1
     assert report["parameters"]["total"] > 0 and report["peak_memory_mb"] > 0
     assert any("req/s" in line for line in lines)

@@ -7,7 +7,7 @@ import pytest
 
 from omniskel.bench.gpu import PRECISIONS, QUICK
 from omniskel.cli import main
-from omniskel.model.pipeline import STAGES
+from omniskel.model.request import PIPELINE_STAGES
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -23,7 +23,7 @@ def test_quick_cpu_run_writes_every_section(tiny_dataset, tmp_path):
         for rows in model["precisions"].values():
             assert list(rows) == [str(b) for b in QUICK.batch_sizes]
             for row in rows.values():
-                assert all(row[stage] >= 0 for stage in STAGES) and row["total"] > 0 and row["throughput"] > 0
+                assert all(row[stage] >= 0 for stage in PIPELINE_STAGES) and row["total"] > 0 and row["throughput"] > 0
                 assert row["token_agreement_alone_vs_batched"] == 1.0  # on the CPU, alone == batched
                 assert "peak_memory_mb" in row and "profile" in row
     serve = report["serve"]

@@ -15,7 +15,7 @@ from omniskel.model.features import Normalizer, skeleton_features
 from omniskel.model.pipeline import GenerationRequest, GenerationResult, Pipeline, SamplingOptions
 from omniskel.model.skeleton import presets
 from omniskel.model.sr_vae import SRVAE, SRVAEConfig
-from omniskel.model.train.common import Runtime
+from omniskel.model.train.common import TrainProcess
 from omniskel.model.train.t2m import (
     TextAugmentation,
     TokenCrop,
@@ -221,7 +221,7 @@ def test_float16_bundle_is_half_the_size_and_generates_nearly_the_same_motion(to
 def test_only_rank_0_writes_the_text_feature_cache(tmp_path):
     """Under torchrun the other ranks wait at a barrier for rank 0's cache file and read it; none of them writes
     it (here one process plays each rank: without a process group the barrier is a no-op)."""
-    ranks = [Runtime(rank=r, world_size=2, local_rank=r, device=torch.device("cpu")) for r in (1, 0, 1)]
+    ranks = [TrainProcess(rank=r, world_size=2, local_rank=r, device=torch.device("cpu")) for r in (1, 0, 1)]
     other = _text_encoder(HASH, tmp_path, ["a person walks"], ranks[0])
     assert not list(tmp_path.glob("text_cache_*.pt")) and "a person walks" in other.cache
     _text_encoder(HASH, tmp_path, ["a person walks"], ranks[1])

@@ -18,8 +18,8 @@ from omniskel.model.features import bone_lengths_of
 from omniskel.model.skeleton import presets
 from omniskel.model.sr_vae import SRVAE, SRVAEConfig
 from omniskel.model.train.common import (
-    Runtime,
     TrainConfig,
+    TrainProcess,
     load_checkpoint,
     make_optimizer,
     make_scheduler,
@@ -186,7 +186,7 @@ def test_a_two_rank_checkpoint_resumes_on_one_rank(tiny_dataset, tmp_path, capsy
     model = SRVAE(SRVAEConfig.from_yaml(TINY))
     optimizer = make_optimizer(model, TrainConfig())
     data_rng = np.random.default_rng(0)
-    one_rank = Runtime(rank=0, world_size=1, local_rank=0, device=torch.device("cpu"))
+    one_rank = TrainProcess(rank=0, world_size=1, local_rank=0, device=torch.device("cpu"))
     step = load_checkpoint(tmp_path / "checkpoint", one_rank, model, optimizer, make_scheduler(optimizer, TrainConfig()),
                            data_rng)  # fmt: skip
     assert step == 2 and data_rng.bit_generator.state == saved[0]["numpy"]

@@ -18,10 +18,6 @@ from .report import render_markdown, write_report
 from .text_control import PARAPHRASES
 from .text_to_motion import eval_t2m
 
-NEEDS_DATASET = (
-    "Needs a built dataset: `omniskel data build --out data/skelemotion` (about 45 s), then --data points at it."
-)
-
 
 def _common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
@@ -44,10 +40,6 @@ def _common_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_t2m_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = (
-        "Table 2 analogue: text-to-motion from the split's captions on the canonical rig and on the split's own "
-        f"skeletons, then the text-control check. {NEEDS_DATASET} Generates with a model bundle (--bundle)."
-    )
     parser.add_argument("--bundle", default=str(DEFAULT_BUNDLE), help="model bundle directory")
     _common_arguments(parser)
     parser.add_argument("--mm-samples", type=int, default=None, help="override generations per multimodality text")
@@ -55,11 +47,6 @@ def add_t2m_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def add_vae_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.description = (
-        "Table 1 analogue: SR-VAE cross-skeleton reconstruction, its restorations and the token invariance "
-        f"check. {NEEDS_DATASET} Reconstructs with an SR-VAE checkpoint or a bundle's vae/ (--checkpoint, e.g. "
-        "models/default)."
-    )
     parser.add_argument("--checkpoint", required=True, help="SR-VAE directory or a bundle (its vae/ is used)")
     parser.add_argument("--ablation", action="append", default=[], metavar="NAME=DIR",
                         help="an ablation checkpoint to add as rows; repeatable")  # fmt: skip

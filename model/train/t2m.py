@@ -36,8 +36,8 @@ from ..sr_vae import SRVAE, SRVAEConfig
 from ..text_encoder import CachedTextEncoder, build_text_encoder, pad_words
 from .common import (
     RunLogger,
-    Runtime,
     TrainConfig,
+    TrainProcess,
     autocast,
     barrier,
     grad_scaler,
@@ -172,7 +172,7 @@ class _Loss(nn.Module):
         return self.model.loss(text, n)
 
 
-def _text_encoder(reference: dict[str, Any] | None, tokens_dir: Path, captions: list[str], rt: Runtime,
+def _text_encoder(reference: dict[str, Any] | None, tokens_dir: Path, captions: list[str], rt: TrainProcess,
                   words: bool = False) -> CachedTextEncoder:  # fmt: skip
     """The frozen encoder with every caption embedded once (and its word features, with `words`); the cache
     file is keyed by the encoder reference. Only rank 0 writes it: the other ranks wait for it, then read it

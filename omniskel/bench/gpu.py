@@ -32,7 +32,8 @@ import torch
 from omniskel.bench.pipeline import _requests, run_pipeline_benchmark
 from omniskel.model.bundle import make_random_bundle
 from omniskel.model.paths import CONFIG_DIR, DEFAULT_BUNDLE
-from omniskel.model.pipeline import STAGES, GenerationResult, Pipeline, pick_device
+from omniskel.model.pipeline import GenerationResult, Pipeline, pick_device
+from omniskel.model.request import PIPELINE_STAGES
 from omniskel.model.train.vae import train_vae
 
 PRECISIONS = ("fp32", "bf16")
@@ -100,7 +101,7 @@ def _synchronised_stages(pipe: Pipeline) -> Iterator[None]:
     if pipe.device.type != "cuda":
         yield
         return
-    names = [f"_{stage}_stage" for stage in STAGES]
+    names = [f"_{stage}_stage" for stage in PIPELINE_STAGES]
 
     def synced(fn: Callable[..., Any]) -> Callable[..., Any]:
         def run(*args: Any, **kwargs: Any) -> Any:

@@ -1,0 +1,141 @@
+"""One motion to one file: the job `omniskel generate` runs (the CLI only parses arguments and prints). Its
+request flags and their limits come from model/request.py, so a bad value is refused while parsing, with the
+same message the pipeline and the service give."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any
+
+from .bundle import DEFAULT_BUNDLE, BundleError
+from .motion_file import file_extensions, motion_file
+from .pipeline import GenerationResult, Pipeline
+from .request import DEFAULT_FPS, REQUEST_FIELDS, SAMPLING_FIELDS, GenerationRequest, RequestField, SamplingOptions
+from .skeleton import SkeletonError, resolve_skeleton
+from .text_encoder import TextEncoderError
+
+
+def output_format(out: str | Path) -> str:
+    """Format name from the file extension (.bvh .glb .gltf .usdc .usda .json .npy)."""
+    ext = Path(out).suffix.lower()
+    by_ext = file_extensions()
+    if ext not in by_ext:
+        raise ValueError(f"--out: unknown extension {ext!r}; use one of {', '.join(sorted(by_ext))}")
+    return by_ext[ext]
+
+
+def load_skeleton_arg(skeleton: str | Path | None, preset: str | None, scale: float | None):
+    """A Skeleton from a JSON file (the skeleton contract), or from --preset/--scale (default preset)."""
+    if skeleton is not None:
+        try:
+            spec: Any = json.loads(Path(skeleton).read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise SkeletonError([{"loc": ["skeleton"], "msg": f"cannot read {skeleton}: {exc}"}]) from exc
+        return resolve_skeleton(spec)
+    spec = {"preset": preset or "default"}
+    if scale is not None:
+        spec["scale"] = scale
+    return resolve_skeleton(spec)
+
+
+def generate_to_file(
+    text: str,
+    out: str | Path,
+    *,
+    skeleton: str | Path | None = None,
+    preset: str | None = None,
+    scale: float | None = None,
+    fps: int = DEFAULT_FPS,
+    bundle: str | Path = DEFAULT_BUNDLE,
+    sampling: SamplingOptions | None = None,
+    pipeline: Pipeline | None = None,
+    **request: Any,
+) -> dict[str, Any]:
+    """Generate and write one motion; `request` holds the other GenerationRequest fields (duration_s, seed, …;
+    sampling None: the bundle's defaults). Returns {"out", the file's metadata (MotionFile.metadata: format,
+    seed, frames, fps, …), "seconds", "timings"}. Raises SkeletonError / RequestError / ExportError / ValueError
+    with the offending field."""
+    start = time.perf_counter()
+    fmt = output_format(out)
+    skel = load_skeleton_arg(skeleton, preset, scale)
+    pipe = pipeline or Pipeline.from_bundle(bundle)
+    result = pipe.generate([GenerationRequest(text=text, skeleton=skel, sampling=sampling, **request)])[0]
+    if not isinstance(result, GenerationResult):
+        raise result
+    motion = motion_file(result, skel, fmt, fps)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_bytes(motion.data)
+    return {"out": str(out), **motion.metadata(), "seconds": time.perf_counter() - start, "timings": motion.timings}
+
+
+# ---- command line (wired into omniskel/cli.py as `generate`) ----
+
+
+def _flag_type(spec: RequestField) -> Callable[[str], Any]:
+    """An argparse type for a request field: the text as the field's type, checked as the pipeline checks it."""
+
+    def parse(text: str) -> Any:
+        try:
+            value = spec.type(text)
+        except ValueError:
+            kind = "an integer" if spec.type is int else "a number"
+            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
+        problem = spec.problem(value)
+        if problem is not None:
+            raise argparse.ArgumentTypeError(problem)
+        return value
+
+    parse.__name__ = spec.type.__name__  # argparse names the type in its "invalid ... value" message
+    return parse
+
+
+def _out_path(text: str) -> str:
+    try:
+        output_format(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _add_field(parser: Any, spec: RequestField, default: Any, required: bool = False) -> None:
+    parser.add_argument(spec.flag, dest=spec.name, metavar=spec.flag[2:].upper(), type=_flag_type(spec),
+                        default=default, required=required,
+                        help=f"{spec.help}; {spec.limits()}")  # fmt: skip
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    for spec in REQUEST_FIELDS:
+        if spec.flag is not None:
+            _add_field(parser, spec, spec.default, required=not spec.nullable and spec.default is None)
+    parser.add_argument("--out", required=True, type=_out_path,
+                        help="output file; its extension picks the format: " + ", ".join(sorted(file_extensions())))  # fmt: skip
+    parser.add_argument("--skeleton", default=None, help="skeleton JSON file (GET /v1/skeletons/schema)")
+    parser.add_argument("--preset", default=None, help="named skeleton instead of a file; omitted: default")
+    parser.add_argument("--scale", type=float, default=None, help="uniform scale of the preset; omitted: 1")
+    parser.add_argument("--bundle", default=str(DEFAULT_BUNDLE), help="model bundle directory")
+    sampling = parser.add_argument_group("sampling (omitted: the bundle's own, from its bundle.json)")
+    for spec in SAMPLING_FIELDS.values():
+        _add_field(sampling, spec, None)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Prints where the file went, the seed and the time taken; bad input → a one-line error, exit 2."""
+    given = {f.name: getattr(args, f.name) for f in fields(SamplingOptions) if getattr(args, f.name) is not None}
+    request = {spec.name: getattr(args, spec.name) for spec in REQUEST_FIELDS if spec.flag is not None}
+    try:
+        pipe = Pipeline.from_bundle(args.bundle)
+        info = generate_to_file(out=args.out, skeleton=args.skeleton, preset=args.preset, scale=args.scale,
+                                pipeline=pipe, sampling=replace(pipe.sampling, **given), **request)  # fmt: skip
+    except (ValueError, BundleError, TextEncoderError) as exc:  # SkeletonError and RequestError are ValueErrors
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {info['out']} ({info['frames']} frames, {info['duration_s']:.2f} s) seed {info['seed']} "
+          f"in {info['seconds']:.2f} s [{info['model_id']}]")  # fmt: skip
+    return 0
