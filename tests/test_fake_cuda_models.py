@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from omniskel.model.dataset.loader import PairBatch
+from omniskel.model.dataset.pairs import PairTensors, pair_tensors
 from omniskel.model.evaluator import EVAL_FEATURE_DIM, Evaluator, EvaluatorConfig, evaluator_features
 from omniskel.model.features import MOTION_DIM, SKELETON_DIM, Normalizer
 from omniskel.model.kgca import KGCA
@@ -21,7 +22,7 @@ from omniskel.model.rvq import ResidualVQ
 from omniskel.model.skeleton import NUM_JOINTS, presets
 from omniskel.model.sr_vae import SRVAE, SRVAEConfig, sr_vae_loss
 from omniskel.model.train.common import TrainConfig
-from omniskel.model.train.vae import PairTensors, freeze, pair_tensors, train_mode
+from omniskel.model.train.vae import freeze, train_mode
 from tests.fake_cuda import CUDA, fake_cuda
 
 pytestmark = pytest.mark.fake_cuda

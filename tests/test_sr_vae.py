@@ -276,7 +276,8 @@ def test_paper_config_parameter_count_matches_the_paper():
 
 def test_loss_decreases_when_overfitting_one_batch(tiny_dataset):
     from omniskel.model.dataset.loader import SkeleMotion
-    from omniskel.model.train.vae import fit_normalizer, pair_tensors
+    from omniskel.model.dataset.pairs import pair_tensors
+    from omniskel.model.train.vae import fit_normalizer
 
     ds = SkeleMotion(tiny_dataset, "train")
     norm = fit_normalizer(ds, 64, 16, seed=0)

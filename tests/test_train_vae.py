@@ -14,6 +14,7 @@ import yaml
 from safetensors.torch import load_file
 
 from omniskel.model.dataset.loader import SkeleMotion
+from omniskel.model.dataset.pairs import retarget_batch
 from omniskel.model.features import bone_lengths_of
 from omniskel.model.skeleton import presets
 from omniskel.model.sr_vae import SRVAE, SRVAEConfig
@@ -26,7 +27,7 @@ from omniskel.model.train.common import (
     state_digest,
 )
 from omniskel.model.train.memory import estimate_memory
-from omniskel.model.train.vae import evaluate_checkpoint, retarget_batch, train_vae
+from omniskel.model.train.vae import evaluate_checkpoint, train_vae
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "configs" / "vae" / "tiny.yaml"
@@ -214,8 +215,8 @@ def test_evaluate_checkpoint_reports_all_metrics(tiny_dataset, tmp_path):
 
 def test_extra_turn_flags_a_spin_the_target_does_not_have():
     """A decoded window that turns a full extra turn counts; matching the target's own turning does not."""
+    from omniskel.model.eval.vae_validation import extra_turn
     from omniskel.model.features import MOTION_DIM, ROOT
-    from omniskel.model.train.vae import extra_turn
 
     target = torch.zeros(3, 32, 22, MOTION_DIM)
     target[2, :, 0, ROOT.start] = 0.5 * (torch.pi / 32)  # a half turn over the window, in the data itself

@@ -7,6 +7,7 @@ One concern per module, in the order a report is built:
     style            style accuracy read off the nearest (action, style) label
     clips            the clips of one repeat, shared by every row so that rows are comparable
     rows             one metric row (FID, R-precision, matching, style, physical metrics), for every table
+    vae_validation   the SR-VAE's validation metrics on fixed paired windows (training logs them too)
     reconstruction   Table 1 analogue: SR-VAE cross-skeleton reconstruction and its restorations
     token_invariance paper §4.1 / Fig. 4: base-layer tokens of one motion on several skeletons
     generation       what the evaluation asks a generator for, and the bundle's pipeline as one

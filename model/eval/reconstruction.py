@@ -18,13 +18,12 @@ import numpy as np
 import torch
 
 from ..dataset.loader import PairBatch, SkeleMotion
+from ..dataset.pairs import pair_tensors
 from ..features import positions_from_features
 from ..mro import motion_restoration, rotation_restoration
 from ..pipeline import pick_device
 from ..restoration import RestorationOptions, restore
 from ..sr_vae import SRVAE
-from ..train.vae import evaluate as vae_validation
-from ..train.vae import pair_tensors
 from .bars import vae_bars
 from .clips import Clip, crop, sample_clips
 from .judge import Judge
@@ -34,6 +33,7 @@ from .rows import RESTORATIONS, Motions, Repeat, metric_row
 from .style import StyleReader
 from .text_control import PARAPHRASES, load_paraphrases
 from .token_invariance import token_invariance
+from .vae_validation import vae_validation
 
 
 def vae_dir(path: str | Path) -> Path:

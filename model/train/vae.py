@@ -16,20 +16,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
-from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
-from ..dataset.loader import PairBatch, SkeleMotion
-from ..features import ROOT, Normalizer, bone_lengths_of, motion_features, positions_from_features, skeleton_features
-from ..kinematics import repose
-from ..metrics import foot_skating_ratio
-from ..mro import motion_restoration
+from ..dataset.loader import SkeleMotion
+from ..dataset.pairs import pair_tensors
+from ..eval.vae_validation import vae_validation
+from ..features import Normalizer, motion_features
 from ..skeleton import presets
 from ..sr_vae import SRVAE, SRVAEConfig, sr_vae_loss
 from .common import (
@@ -52,32 +49,6 @@ from .common import (
 )
 
 FEATURE_CHUNK = 256  # windows per motion_features call when fitting the normaliser (bounds memory)
-EVAL_SEED = 20250101  # the fixed validation sample
-
-
-@dataclass
-class PairTensors:
-    motion_in: torch.Tensor  # (B, W, 22, 21) normalised
-    skel_in: torch.Tensor  # (B, 22, 11)
-    target: torch.Tensor  # (B, W, 22, 21) normalised
-    skel_tgt: torch.Tensor  # (B, 22, 11)
-    lengths_tgt: torch.Tensor  # (B, 22) metres
-
-
-def pair_tensors(batch: PairBatch, normalizer: Normalizer, device: torch.device) -> PairTensors:
-    """Model inputs of a paired batch: features of both sides, normalised, computed on `device` (on a GPU the
-    CPU would otherwise make every step wait for it: only the positions and bone lengths are copied)."""
-    pos_in, pos_tgt, len_in, len_tgt = (
-        torch.from_numpy(a).to(device, torch.float32)
-        for a in (batch.positions_in, batch.positions_tgt, batch.lengths_in, batch.lengths_tgt)
-    )
-    return PairTensors(
-        motion_in=normalizer.normalize(motion_features(pos_in, len_in)),
-        skel_in=skeleton_features(len_in),
-        target=normalizer.normalize(motion_features(pos_tgt, len_tgt)),
-        skel_tgt=skeleton_features(len_tgt),
-        lengths_tgt=len_tgt,
-    )
 
 
 def fit_normalizer(ds: SkeleMotion, n_windows: int, window: int, seed: int) -> Normalizer:
@@ -89,77 +60,6 @@ def fit_normalizer(ds: SkeleMotion, n_windows: int, window: int, seed: int) -> N
         for i in range(0, len(positions), FEATURE_CHUNK)
     ]  # fmt: skip
     return Normalizer.fit(torch.cat(feats).flatten(0, 1))
-
-
-def retarget_batch(batch: PairBatch, lengths: np.ndarray) -> PairBatch:
-    """The batch with every target replaced by the input motion re-posed on one skeleton (22,) — the
-    dataset's own re-posing (`kinematics.repose`, here per window), for Table 1's protocol of decoding
-    random input skeletons to one standard skeleton."""
-    target = np.broadcast_to(np.asarray(lengths, dtype=np.float32), batch.lengths_in.shape).copy()
-    positions = repose(torch.from_numpy(batch.positions_in).double(), torch.from_numpy(batch.lengths_in).double(),
-                       torch.from_numpy(target).double())  # fmt: skip
-    return replace(batch, positions_tgt=positions.float().numpy(), lengths_tgt=target)
-
-
-def extra_turn(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
-    """(B,) 1.0 where the decoded heading turns more than half a turn further than the target's over the
-    window (a spin the target does not have), from denormalised features (B, T, J, 21)."""
-    turned = lambda f: 2 * f[..., 0, ROOT.start].abs().sum(-1)  # noqa: E731  the channel holds half the yaw change
-    return (turned(pred) - turned(true) > math.pi).float()
-
-
-@torch.no_grad()
-def evaluate(model: SRVAE, normalizer: Normalizer, ds: SkeleMotion, n_batches: int, batch_size: int, window: int,
-             device: torch.device, seed: int = EVAL_SEED, target_lengths: np.ndarray | None = None) -> dict[str, float]:  # fmt: skip
-    """Cross-skeleton reconstruction metrics on a fixed sample of `ds`: encode on S_in, decode to S_tgt (the
-    motion's other dataset skeleton, or the skeleton of `target_lengths` for every sample)."""
-    was_training = model.training
-    model.eval()
-    rng = np.random.default_rng(seed)
-    sums: dict[str, float] = {}
-    used = [torch.zeros(model.config.num_codes, dtype=torch.bool, device=device) for _ in model.quantizer.layers]
-    same_hits = same_total = diff_hits = diff_total = 0.0
-    for _ in range(n_batches):
-        batch = ds.sample_pairs(batch_size, window, rng)
-        if target_lengths is not None:
-            batch = retarget_batch(batch, target_lengths)
-        x = pair_tensors(batch, normalizer, device)
-        idx_in = model.encode(x.motion_in, x.skel_in)  # (B, N, Q)
-        pred = model.decode(idx_in, x.skel_tgt)
-        true_pos = positions_from_features(normalizer.denormalize(x.target))  # (B, W, 22, 3)
-        pred_pos = positions_from_features(normalizer.denormalize(pred))
-        mro_pos = motion_restoration(pred_pos, x.lengths_tgt)
-        lengths = x.lengths_tgt[:, None, 1:]
-        root = lambda p: p - p[..., :1, :]  # noqa: E731
-        metrics = {
-            "feature_l1": (pred - x.target).abs().mean(),
-            "mpjpe_raw_mm": 1000 * (pred_pos - true_pos).norm(dim=-1).mean(),
-            "mpjpe_mm": 1000 * (mro_pos - true_pos).norm(dim=-1).mean(),
-            "mpjpe_root_mm": 1000 * (root(mro_pos) - root(true_pos)).norm(dim=-1).mean(),
-            "bone_error_raw_mm": 1000 * (bone_lengths_of(pred_pos)[..., 1:] - lengths).abs().mean(),
-            "bone_error_mm": 1000 * (bone_lengths_of(mro_pos)[..., 1:] - lengths).abs().mean(),
-            "skating_raw": foot_skating_ratio(pred_pos).mean(),
-            "skating_target": foot_skating_ratio(true_pos).mean(),
-            "extra_turn_windows": extra_turn(normalizer.denormalize(pred), normalizer.denormalize(x.target)).mean(),
-        }
-        for key, value in metrics.items():
-            sums[key] = sums.get(key, 0.0) + float(value) / n_batches
-        for v, layer_used in enumerate(used):
-            layer_used[idx_in[..., v].flatten()] = True
-        # base-layer tokens of the same motion on the other skeleton, and of another motion (rolled batch)
-        base_in, base_tgt = idx_in[..., 0], model.encode(x.target, x.skel_tgt)[..., 0]
-        same_hits += float((base_in == base_tgt).sum())
-        same_total += base_in.numel()
-        motion = torch.from_numpy(batch.motion_id).to(device)
-        other = (motion != motion.roll(1))[:, None].expand_as(base_in)
-        diff_hits += float(((base_in == base_tgt.roll(1, dims=0)) & other).sum())
-        diff_total += float(other.sum())
-    for v, layer_used in enumerate(used):
-        sums[f"codebook_usage_{v}"] = float(layer_used.float().mean())
-    sums["token_agreement_same_motion"] = same_hits / max(same_total, 1.0)
-    sums["token_agreement_other_motion"] = diff_hits / max(diff_total, 1.0)
-    model.train(was_training)
-    return sums
 
 
 def freeze(model: SRVAE, names: list[str]) -> list[nn.Module]:
@@ -224,7 +124,9 @@ def train_vae(config_path: str | Path, data_dir: str | Path, out_dir: str | Path
         def validate() -> None:
             if rt.is_main:
                 with torch.random.fork_rng(devices=[rt.device] if rt.device.type == "cuda" else []):
-                    scores = evaluate(model, normalizer, val_ds, cfg.val_batches, local_batch, cfg.window, rt.device)
+                    scores = vae_validation(
+                        model, normalizer, val_ds, cfg.val_batches, local_batch, cfg.window, rt.device
+                    )
                 log.log(step, scores, "val")
                 log.write(f"step {step} val: " + ", ".join(f"{k} {v:.4g}" for k, v in scores.items()))
             train_mode(model, frozen)
@@ -280,7 +182,7 @@ def evaluate_checkpoint(checkpoint: str | Path, data_dir: str | Path, split: str
         if target_preset not in known:
             raise ValueError(f"target_preset: unknown preset {target_preset!r}; presets: {', '.join(known)}")
         target = known[target_preset].bone_lengths
-    return evaluate(model, normalizer, SkeleMotion(data_dir, split), batches, batch_size, window, device,
+    return vae_validation(model, normalizer, SkeleMotion(data_dir, split), batches, batch_size, window, device,
                     target_lengths=target)  # fmt: skip
 
 
