@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml package.json package-lock.json
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip==25.3
 	$(BIN)/pip install -q -e '.[dev,text,train]'
-	npm ci --no-audit --no-fund --loglevel=error  # node_modules/gltf-validator for the export tests
+	npm ci --no-audit --no-fund --loglevel=error  # glTF validator, playwright-core, three/swagger-ui-dist
 	touch $(STAMP)
 
 serve: $(STAMP)

@@ -26,6 +26,7 @@ from omniskel.model.skeleton import preset_descriptions, presets, skeleton_json_
 from . import errors
 from .errors import ErrorResponse, ServiceError
 from .generate import GenerateBody, MotionFile, generate_file, negotiate_format
+from .page import add_page
 from .runtime import Runtime, request_id
 from .settings import PROBE_PATHS
 
@@ -149,6 +150,8 @@ def create_app(runtime: Runtime) -> FastAPI:
     app = FastAPI(
         title="OmniSkel",
         version=__version__,
+        docs_url=None,  # served offline by page.add_page, with the playground at /
+        redoc_url=None,  # ReDoc loads from a CDN; /docs is the API reference
         description=(
             "Text-to-motion on any 22-joint skeleton, without retargeting. All errors share one JSON shape: "
             '`{"error": {"code", "message", "details": [{"loc", "msg"}], "request_id"}}`.'
@@ -416,6 +419,8 @@ def create_app(runtime: Runtime) -> FastAPI:
         responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}},
         tags=["health"],
     )
+
+    add_page(app)
 
     if settings.cors_origins:
         app.add_middleware(

@@ -1,0 +1,451 @@
+// The playground: a form that builds a POST /v1/generate body, a three.js viewer for the returned GLB, and the
+// same request again in other formats for the download links. Uses only the service's public HTTP routes.
+import * as THREE from "three";
+import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
+import { OrbitControls } from "three/addons/controls/OrbitControls.js";
+
+// Body-part sliders: which bones (named by their child joint, GET /v1/skeletons/presets) each one scales.
+const PARTS = [
+  { id: "legs", label: "Legs", bones: /hip|knee|ankle|foot/ },
+  { id: "arms", label: "Arms", bones: /collar|shoulder|elbow|wrist/ },
+  { id: "torso", label: "Torso", bones: /spine/ },
+  { id: "head", label: "Head", bones: /neck|head/ },
+];
+const PART_RANGE_PERCENT = { min: 50, max: 300, step: 5 };
+// Request fields the API names in an error's `loc`, and the form field whose message shows it.
+const FIELD_OF_LOC = { text: "prompt", duration_s: "duration", fps: "fps", seed: "seed" };
+const FOOT_JOINTS = ["left_ankle", "right_ankle", "left_foot", "right_foot"];
+const CONTACT_HEIGHT_M = 0.05; // a foot joint this close to the floor shows a contact mark (as the skating metric)
+const HISTORY_SIZE = 10;
+const EXTENSIONS = { bvh: "bvh", glb: "glb", usdc: "usdc", json: "json" };
+const KEY_STORAGE = "omniskel-api-key"; // sessionStorage: the key lives as long as the tab
+
+const $ = (id) => document.getElementById(id);
+const state = { apiKey: sessionStorage.getItem(KEY_STORAGE) || "", presets: [], current: null, history: [] };
+
+// ---- API -------------------------------------------------------------------------------------------------
+
+function api(path, options = {}) {
+  const headers = { ...(options.headers || {}) };
+  if (state.apiKey) headers.Authorization = `Bearer ${state.apiKey}`;
+  return fetch(path, { ...options, headers });
+}
+
+function postGenerate(body) {
+  return api("/v1/generate", {
+    method: "POST",
+    headers: { "Content-Type": "application/json" },
+    body: JSON.stringify(body),
+  });
+}
+
+async function loadCatalogue() {
+  let response;
+  try {
+    response = await api("/v1/skeletons/presets");
+  } catch (err) {
+    showViewerMessage(`The service did not answer (${err.message}).`);
+    return;
+  }
+  if (response.status === 401) {
+    $("key-field").hidden = false;
+    showError("api-key", "This service needs an API key: enter it here (kept for this tab only).");
+    return;
+  }
+  if (!response.ok) {
+    await showApiError(response);
+    return;
+  }
+  state.presets = (await response.json()).presets;
+  const select = $("skeleton");
+  select.replaceChildren(
+    ...state.presets.map((p) => new Option(`${p.name} (${p.standing_height_m.toFixed(2)} m)`, p.name)),
+  );
+  resetSliders();
+}
+
+// ---- the form ----------------------------------------------------------------------------------------------
+
+function buildPartSliders() {
+  const { min, max, step } = PART_RANGE_PERCENT;
+  $("parts").replaceChildren(
+    ...PARTS.map((part) => {
+      const field = document.createElement("div");
+      field.className = "field";
+      field.innerHTML = `<label for="part-${part.id}">${part.label}</label>
+        <input id="part-${part.id}" type="range" min="${min}" max="${max}" step="${step}" value="100"
+               aria-describedby="part-${part.id}-value part-${part.id}-error">
+        <output id="part-${part.id}-value" for="part-${part.id}">100 %</output>
+        <p class="error" id="part-${part.id}-error"></p>`;
+      return field;
+    }),
+  );
+}
+
+function selectedPreset() {
+  return state.presets.find((p) => p.name === $("skeleton").value);
+}
+
+function resetSliders() {
+  const preset = selectedPreset();
+  if (preset) $("height").value = preset.standing_height_m.toFixed(2);
+  for (const part of PARTS) $(`part-${part.id}`).value = 100;
+  showSliderValues();
+}
+
+function showSliderValues() {
+  $("height-value").value = `${Number($("height").value).toFixed(2)} m`;
+  for (const part of PARTS) $(`part-${part.id}-value`).value = `${$(`part-${part.id}`).value} %`;
+}
+
+function partOf(bone) {
+  return PARTS.find((part) => part.bones.test(bone));
+}
+
+function skeletonBody() {
+  const preset = selectedPreset();
+  if (!preset) return undefined; // the API's default preset
+  const scale = Number($("height").value) / preset.standing_height_m;
+  const partScale = (bone) => Number($(`part-${partOf(bone).id}`).value) / 100;
+  const untouched = Math.abs(scale - 1) < 0.005 && PARTS.every((p) => $(`part-${p.id}`).value === "100");
+  if (untouched) return { preset: preset.name };
+  const bone_lengths = {};
+  for (const [bone, length] of Object.entries(preset.bone_lengths)) {
+    bone_lengths[bone] = Number((length * scale * partScale(bone)).toFixed(4));
+  }
+  return { preset: preset.name, bone_lengths };
+}
+
+function requestBody() {
+  const body = { text: $("prompt").value, fps: Number($("fps").value), format: "glb" };
+  const skeleton = skeletonBody();
+  if (skeleton) body.skeleton = skeleton;
+  if ($("duration").value !== "") body.duration_s = Number($("duration").value);
+  if ($("seed").value !== "") body.seed = Number($("seed").value);
+  return body;
+}
+
+// ---- messages next to the fields -------------------------------------------------------------------------
+
+function showError(field, message) {
+  const box = $(`${field}-error`);
+  box.textContent = box.textContent ? `${box.textContent} ${message}` : message;
+}
+
+function clearErrors() {
+  for (const box of document.querySelectorAll(".error")) box.textContent = "";
+}
+
+function fieldOf(loc) {
+  if (loc[0] === "skeleton") {
+    if (loc[1] === "bone_lengths" && loc[2]) return { field: `part-${partOf(loc[2])?.id ?? "legs"}`, prefix: loc[2] };
+    return { field: loc.length === 1 ? "height" : "skeleton", prefix: "" };
+  }
+  return { field: FIELD_OF_LOC[loc[0]] ?? "generate", prefix: "" };
+}
+
+async function showApiError(response) {
+  let error;
+  try {
+    error = (await response.json()).error;
+  } catch {
+    error = { message: `the service answered ${response.status} ${response.statusText}`, details: [] };
+  }
+  if (response.status === 401) {
+    $("key-field").hidden = false;
+    showError("api-key", "The API key is missing or wrong.");
+  } else if (error.details?.length) {
+    for (const { loc, msg } of error.details) {
+      const { field, prefix } = fieldOf(loc);
+      showError(field, prefix ? `${prefix.replace("_", " ")}: ${msg}.` : `${msg}.`);
+    }
+  } else {
+    showError("generate", `${error.message}.`);
+  }
+  if (!state.current) showViewerMessage("No motion yet: see the message next to the form field.");
+}
+
+function showViewerMessage(text) {
+  $("viewer-message").textContent = text;
+}
+
+// ---- the viewer --------------------------------------------------------------------------------------------
+
+const viewer = createViewer();
+
+function createViewer() {
+  const canvas = $("canvas");
+  let renderer;
+  try {
+    renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
+  } catch {
+    showViewerMessage("This browser cannot show 3D (WebGL is off); the downloads still work.");
+    return null;
+  }
+  const scene = new THREE.Scene();
+  scene.background = new THREE.Color(0x20242c);
+  scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2.5));
+  scene.add(new THREE.GridHelper(40, 80, 0x8892a6, 0x444b59));
+  const camera = new THREE.PerspectiveCamera(45, 1, 0.05, 100);
+  camera.position.set(2.5, 1.6, 3.5);
+  const controls = new OrbitControls(camera, canvas);
+  controls.target.set(0, 0.9, 0);
+  const marks = FOOT_JOINTS.map(() => {
+    const mark = new THREE.Mesh(
+      new THREE.CircleGeometry(0.05, 24).rotateX(-Math.PI / 2),
+      new THREE.MeshBasicMaterial({ color: 0xff8a3d }),
+    );
+    mark.position.y = 0.002;
+    mark.visible = false;
+    scene.add(mark);
+    return mark;
+  });
+  new ResizeObserver(() => {
+    const { clientWidth: w, clientHeight: h } = canvas;
+    renderer.setSize(w, h, false);
+    camera.aspect = w / Math.max(h, 1);
+    camera.updateProjectionMatrix();
+  }).observe(canvas);
+  const clock = new THREE.Clock();
+  const foot = new THREE.Vector3();
+  const v = { scene, camera, controls, marks, clip: null, playing: true };
+
+  const pelvis = new THREE.Vector3();
+  // The camera travels with the pelvis over the floor, so a walk stays in view; orbiting still works.
+  function follow(joint) {
+    joint.getWorldPosition(pelvis);
+    const shift = new THREE.Vector3(pelvis.x - controls.target.x, 0, pelvis.z - controls.target.z);
+    controls.target.add(shift);
+    camera.position.add(shift);
+  }
+
+  renderer.setAnimationLoop(() => {
+    const clip = v.clip;
+    const dt = clock.getDelta();
+    if (clip) {
+      if (v.playing) clip.mixer.update(dt);
+      const frame = Math.min(clip.frames - 1, Math.floor(clip.action.time * clip.fps + 1e-6));
+      if (frame !== clip.frame) {
+        clip.frame = frame;
+        $("frame").value = frame;
+        $("frame-counter").textContent = `frame ${frame + 1} / ${clip.frames}`;
+      }
+      if (clip.pelvis) follow(clip.pelvis);
+      clip.feet.forEach((joint, i) => {
+        joint.getWorldPosition(foot);
+        marks[i].visible = foot.y < CONTACT_HEIGHT_M;
+        marks[i].position.set(foot.x, 0.002, foot.z);
+      });
+    }
+    controls.update();
+    renderer.render(scene, camera);
+    if (clip && !clip.shown) {
+      clip.shown = true;
+      performance.mark("omniskel:first-frame"); // first motion on screen (read by the browser tests)
+    }
+  });
+  return v;
+}
+
+async function showMotion(item) {
+  if (!viewer) return;
+  const gltf = await new GLTFLoader().parseAsync(item.glb, "");
+  if (viewer.clip) viewer.scene.remove(viewer.clip.root, viewer.clip.helper);
+  const root = gltf.scene;
+  // Bounding volumes are computed in the rest pose, so culling would hide a skeleton that walked away.
+  root.traverse((o) => {
+    if (!o.isMesh) return;
+    o.material = new THREE.MeshLambertMaterial({ color: 0x9aa7bd, transparent: true, opacity: 0.45 });
+    o.frustumCulled = false;
+  });
+  const helper = new THREE.SkeletonHelper(root);
+  helper.frustumCulled = false;
+  const mixer = new THREE.AnimationMixer(root);
+  const action = mixer.clipAction(gltf.animations[0]);
+  action.play();
+  mixer.update(0);
+  viewer.scene.add(root, helper);
+  frameSkeleton(root);
+  const feet = FOOT_JOINTS.map((name) => root.getObjectByName(name)).filter(Boolean);
+  const pelvis = root.getObjectByName("pelvis");
+  viewer.clip = { root, helper, mixer, action, feet, pelvis, frames: item.frames, fps: item.fps, frame: -1, shown: false };
+  $("frame").max = item.frames - 1;
+  $("frame").disabled = $("play").disabled = false;
+  $("clip-fps").textContent = `${item.fps} fps`;
+  setPlaying(true);
+  showViewerMessage("");
+  const fit = gltf.asset.extras?.fit_error_mm;
+  $("result-fit").textContent = fit ? `max ${fit.max.toFixed(2)} mm, mean ${fit.mean.toFixed(2)} mm` : "n/a";
+}
+
+/** Aim the camera at the first frame's joints, from the front-right (the character faces +Z). */
+function frameSkeleton(root) {
+  const box = new THREE.Box3();
+  root.updateMatrixWorld(true);
+  root.traverse((o) => o.isBone && box.expandByPoint(o.getWorldPosition(new THREE.Vector3())));
+  const center = box.getCenter(new THREE.Vector3());
+  const size = Math.max(...box.getSize(new THREE.Vector3()).toArray(), 0.5);
+  viewer.controls.target.copy(center);
+  viewer.camera.position.set(center.x + size * 1.0, center.y + size * 0.4, center.z + size * 2.2);
+}
+
+function setPlaying(playing) {
+  if (!viewer) return;
+  viewer.playing = playing;
+  $("play").setAttribute("aria-pressed", String(playing));
+}
+
+function seekFrame() {
+  const clip = viewer?.clip;
+  if (!clip) return;
+  setPlaying(false);
+  clip.action.time = Number($("frame").value) / clip.fps;
+  clip.mixer.update(0);
+}
+
+// ---- generation, downloads, history ------------------------------------------------------------------------
+
+function parseTimings(header) {
+  return Object.fromEntries(
+    (header || "")
+      .split(",")
+      .map((part) => part.trim().split(";dur="))
+      .filter((pair) => pair.length === 2)
+      .map(([name, ms]) => [name, Number(ms)]),
+  );
+}
+
+async function generate(event) {
+  event.preventDefault();
+  clearErrors();
+  if (!$("prompt").value.trim()) {
+    showError("prompt", "Describe a motion, e.g. “a person waves the right hand”.");
+    return;
+  }
+  const body = requestBody();
+  $("request").setAttribute("aria-busy", "true");
+  $("generate").disabled = true;
+  performance.mark("omniskel:generate");
+  try {
+    const response = await postGenerate(body);
+    if (!response.ok) {
+      await showApiError(response);
+      return;
+    }
+    const glb = await response.arrayBuffer();
+    performance.mark("omniskel:response");
+    const headers = response.headers;
+    const item = {
+      body: { ...body, seed: Number(headers.get("X-Omniskel-Seed")) }, // the echoed seed: downloads repeat it
+      glb,
+      model: headers.get("X-Omniskel-Model"),
+      frames: Number(headers.get("X-Omniskel-Frames")),
+      fps: Number(headers.get("X-Omniskel-Fps")),
+      timings: parseTimings(headers.get("Server-Timing")),
+    };
+    addHistory(item);
+    await show(item);
+  } catch (err) {
+    showError("generate", `The service did not answer (${err.message}).`);
+  } finally {
+    $("request").removeAttribute("aria-busy");
+    $("generate").disabled = false;
+  }
+}
+
+async function show(item) {
+  state.current = item;
+  $("result").hidden = $("downloads").hidden = false;
+  $("result-seed").textContent = item.body.seed;
+  $("result-duration").textContent = `${(item.frames / item.fps).toFixed(2)} s (${item.frames} frames)`;
+  $("result-model").textContent = item.model;
+  const { total, ...stages } = item.timings;
+  const parts = Object.entries(stages).map(([name, ms]) => `${name} ${ms.toFixed(0)}`);
+  $("result-timings").textContent = `${(total ?? 0).toFixed(0)} ms (${parts.join(", ")} ms)`;
+  $("curl").hidden = true;
+  await showMotion(item);
+}
+
+function addHistory(item) {
+  state.history.unshift(item);
+  state.history.length = Math.min(state.history.length, HISTORY_SIZE);
+  $("history").replaceChildren(
+    ...state.history.map((entry) => {
+      const li = document.createElement("li");
+      const button = document.createElement("button");
+      button.type = "button";
+      button.textContent = `Replay “${entry.body.text}” (seed ${entry.body.seed})`;
+      button.addEventListener("click", () => show(entry));
+      li.append(button);
+      return li;
+    }),
+  );
+}
+
+async function download(event) {
+  event.preventDefault();
+  const format = event.currentTarget.dataset.format;
+  $("generate-error").textContent = "";
+  const response = await postGenerate({ ...state.current.body, format });
+  if (!response.ok) {
+    await showApiError(response);
+    return;
+  }
+  const disposition = response.headers.get("Content-Disposition") || "";
+  const name = disposition.match(/filename="([^"]+)"/)?.[1] ?? `omniskel-${state.current.body.seed}.${EXTENSIONS[format]}`;
+  const url = URL.createObjectURL(await response.blob());
+  const link = Object.assign(document.createElement("a"), { href: url, download: name });
+  document.body.append(link);
+  link.click();
+  link.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 60_000);
+}
+
+async function copyCurl() {
+  const body = JSON.stringify(state.current.body).replaceAll("'", "'\\''");
+  const auth = state.apiKey ? ` \\\n  -H "authorization: Bearer $OMNISKEL_API_KEY"` : "";
+  const command =
+    `curl -s ${location.origin}/v1/generate -H 'content-type: application/json'${auth} \\\n` +
+    `  -d '${body}' -o omniskel-${state.current.body.seed}.glb`;
+  $("curl").textContent = command;
+  $("curl").hidden = false;
+  try {
+    await navigator.clipboard.writeText(command);
+  } catch {
+    // no clipboard permission (e.g. plain http on another host): the command is shown to copy by hand
+  }
+}
+
+// ---- wiring ----------------------------------------------------------------------------------------------
+
+buildPartSliders();
+$("request").addEventListener("submit", generate);
+$("skeleton").addEventListener("change", resetSliders);
+$("request").addEventListener("input", (event) => {
+  if (event.target.type === "range") showSliderValues();
+});
+$("reroll").addEventListener("click", () => {
+  $("seed").value = Math.floor(Math.random() * 2 ** 31);
+});
+$("api-key").addEventListener("change", () => {
+  state.apiKey = $("api-key").value.trim();
+  sessionStorage.setItem(KEY_STORAGE, state.apiKey);
+  clearErrors();
+  loadCatalogue();
+});
+$("play").addEventListener("click", () => setPlaying(!viewer.playing));
+$("frame").addEventListener("input", seekFrame);
+for (const link of document.querySelectorAll("#downloads a")) link.addEventListener("click", download);
+$("copy-curl").addEventListener("click", copyCurl);
+document.addEventListener("keydown", (event) => {
+  const typing = event.target.closest("input, select, textarea, button, a");
+  if (event.key === " " && !typing && state.current) {
+    event.preventDefault();
+    setPlaying(!viewer.playing);
+  }
+});
+if (state.apiKey) {
+  $("key-field").hidden = false;
+  $("api-key").value = state.apiKey;
+}
+loadCatalogue();

@@ -1,0 +1,194 @@
+// Drive the playground (GET /) and the API docs (/docs) in headless Chromium, as a person would, by accessible
+// name; print one JSON report for tests/service/test_page.py to check (and for a person to read the figures).
+// Usage: node tests/page_browser.mjs BASE_URL ARTEFACT_DIR   (playwright-core from package-lock.json)
+import fs from "node:fs";
+import path from "node:path";
+import { chromium } from "playwright-core";
+
+const [base, artefacts] = process.argv.slice(2);
+const origin = new URL(base).origin;
+const CHROMIUM = process.env.CHROMIUM || "/usr/bin/chromium";
+// The flags this machine needs (no sandbox as root in CI, no GPU, nothing phoning home).
+const FLAGS = [
+  "--headless",
+  "--no-sandbox",
+  "--disable-gpu",
+  "--disable-background-networking",
+  "--disable-component-update",
+  "--no-first-run",
+];
+const EXPECTED_TIMEOUT_MS = 30_000;
+fs.mkdirSync(artefacts, { recursive: true });
+
+const browser = await chromium.launch({ executablePath: CHROMIUM, args: FLAGS, headless: true });
+const context = await browser.newContext({ acceptDownloads: true, viewport: { width: 1280, height: 800 } });
+context.setDefaultTimeout(EXPECTED_TIMEOUT_MS);
+
+/** A page whose console errors, failed requests, HTTP errors and requests off the server are recorded. */
+async function watchedPage() {
+  const page = await context.newPage();
+  const log = { consoleErrors: [], failedRequests: [], httpErrors: [], foreignRequests: [], responses: [] };
+  page.on("console", (m) => m.type() === "error" && log.consoleErrors.push(m.text()));
+  page.on("pageerror", (e) => log.consoleErrors.push(`uncaught: ${e.message}`));
+  page.on("requestfailed", (r) => log.failedRequests.push(`${r.url()}: ${r.failure()?.errorText}`));
+  page.on("request", (r) => {
+    const url = new URL(r.url());
+    if (!["blob:", "data:"].includes(url.protocol) && url.origin !== origin) log.foreignRequests.push(r.url());
+  });
+  page.on("response", (r) => {
+    log.responses.push(r);
+    if (r.status() >= 400) log.httpErrors.push(`${r.status()} ${r.request().method()} ${r.url()}`);
+  });
+  return { page, log };
+}
+
+/** Bytes on the wire (headers + encoded body) of every response so far. */
+async function transferred(responses) {
+  let bytes = 0;
+  for (const r of responses) {
+    const sizes = await r.request().sizes();
+    bytes += sizes.responseHeadersSize + sizes.responseBodySize;
+  }
+  return bytes;
+}
+
+function summary(log) {
+  const { responses, ...rest } = log;
+  return rest;
+}
+
+/** The field's accessible description: the text of the elements its aria-describedby names. */
+function description(locator) {
+  return locator.evaluate((el) =>
+    (el.getAttribute("aria-describedby") || "")
+      .split(/\s+/)
+      .map((id) => document.getElementById(id)?.textContent.trim() ?? "")
+      .join(" ")
+      .trim(),
+  );
+}
+
+/** The last generation's figures from the page's performance marks: Generate pressed → file received → first
+ * frame of the motion drawn. */
+function latency(page) {
+  return page.evaluate(() => {
+    const mark = (name) => performance.getEntriesByName(name).at(-1).startTime;
+    return {
+      generateMs: mark("omniskel:response") - mark("omniskel:generate"),
+      firstMotionMs: mark("omniskel:first-frame") - mark("omniskel:generate"),
+      afterResponseMs: mark("omniskel:first-frame") - mark("omniskel:response"),
+    };
+  });
+}
+
+const frameNumber = async (page) => Number((await page.locator("#frame-counter").textContent()).split(/\s+/)[1]);
+
+const report = { origin };
+
+// ---- the playground: load, generate, watch, download -----------------------------------------------------
+{
+  const { page, log } = await watchedPage();
+  await page.goto(`${base}/`, { waitUntil: "networkidle" });
+  report.load = {
+    bytes: await transferred(log.responses),
+    files: log.responses.map((r) => new URL(r.url()).pathname),
+    encodings: Object.fromEntries(
+      await Promise.all(log.responses.map(async (r) => [new URL(r.url()).pathname, (await r.allHeaders())["content-encoding"] ?? null])),
+    ),
+  };
+  await page.getByLabel("Prompt", { exact: true }).fill("a person waves the right hand");
+  await page.getByLabel("Duration", { exact: true }).fill("2");
+  await page.getByLabel("Seed", { exact: true }).fill("7");
+  await page.getByRole("button", { name: "Generate" }).click();
+  await page.waitForFunction(() => performance.getEntriesByName("omniskel:first-frame").length > 0);
+  const canvas = page.locator("canvas");
+  const first = await canvas.screenshot({ path: path.join(artefacts, "canvas-1.png") });
+  const frameA = await frameNumber(page);
+  await page.waitForTimeout(500);
+  const second = await canvas.screenshot({ path: path.join(artefacts, "canvas-2.png") });
+  const frameB = await frameNumber(page);
+  const timing = await latency(page);
+  report.play = {
+    screenshotsDiffer: !first.equals(second),
+    frames: [frameA, frameB],
+    counter: await page.locator("#frame-counter").textContent(),
+    fps: await page.locator("#clip-fps").textContent(),
+    seed: await page.locator("#result-seed").textContent(),
+    model: await page.locator("#result-model").textContent(),
+    fit: await page.locator("#result-fit").textContent(),
+    ...timing,
+  };
+  // Space pauses (focus on the page, not a control), the counter stops; Space again plays.
+  await page.getByRole("heading", { name: "OmniSkel playground" }).click();
+  await page.keyboard.press("Space");
+  const paused = await page.getByRole("button", { name: "Play/Pause" }).getAttribute("aria-pressed");
+  const held = await frameNumber(page);
+  await page.waitForTimeout(300);
+  report.play.pause = { pressed: paused, held: held === (await frameNumber(page)) };
+  await page.keyboard.press("Space");
+
+  report.downloads = {};
+  for (const name of ["BVH", "GLB", "USD", "JSON"]) {
+    const [download] = await Promise.all([
+      page.waitForEvent("download"),
+      page.getByRole("link", { name: `Download ${name}` }).click(),
+    ]);
+    const file = path.join(artefacts, download.suggestedFilename());
+    await download.saveAs(file);
+    report.downloads[name] = file;
+  }
+  // Enter in the prompt generates too; the history then holds both generations.
+  await page.getByLabel("Prompt", { exact: true }).press("Enter");
+  await page.getByRole("button", { name: /^Replay/ }).nth(1).waitFor();
+  await page.waitForFunction(() => performance.getEntriesByName("omniskel:first-frame").length === 2);
+  report.play.warm = await latency(page);
+  report.history = await page.getByRole("button", { name: /^Replay/ }).count();
+  await page.getByRole("button", { name: "Copy as curl" }).click();
+  report.curl = await page.locator("#curl").textContent();
+  await page.screenshot({ path: path.join(artefacts, "playground.png") });
+  report.playground = summary(log);
+  await page.close();
+}
+
+// ---- the playground: errors from the API next to their fields --------------------------------------------
+{
+  const { page, log } = await watchedPage();
+  await page.goto(`${base}/`, { waitUntil: "networkidle" });
+  await page.getByLabel("Prompt", { exact: true }).fill("a person walks forward");
+  await page.getByLabel("Height", { exact: true }).press("End");
+  await page.getByLabel("Legs", { exact: true }).press("End");
+  await page.getByRole("button", { name: "Generate" }).click();
+  const legs = page.getByLabel("Legs", { exact: true });
+  await page.waitForFunction(() => document.getElementById("part-legs-error").textContent !== "");
+  const bone = await description(legs);
+  await page.getByLabel("Skeleton", { exact: true }).selectOption("default"); // resets the sliders
+  await page.getByLabel("Duration", { exact: true }).fill("30");
+  await page.getByRole("button", { name: "Generate" }).click();
+  await page.waitForFunction(() => document.getElementById("duration-error").textContent !== "");
+  report.errors = {
+    bone,
+    duration: await description(page.getByLabel("Duration", { exact: true })),
+    viewer: await page.locator("#viewer-message").textContent(),
+    log: summary(log),
+  };
+  await page.screenshot({ path: path.join(artefacts, "errors.png") });
+  await page.close();
+}
+
+// ---- the API docs -------------------------------------------------------------------------------------------
+{
+  const { page, log } = await watchedPage();
+  await page.goto(`${base}/docs`, { waitUntil: "networkidle" });
+  await page.getByText("/v1/generate", { exact: true }).first().waitFor();
+  report.docs = {
+    bytes: await transferred(log.responses),
+    operations: await page.locator(".opblock").count(),
+    playgroundLink: await page.getByRole("link", { name: /playground/ }).getAttribute("href"),
+    log: summary(log),
+  };
+  await page.screenshot({ path: path.join(artefacts, "docs.png") });
+  await page.close();
+}
+
+await browser.close();
+console.log(JSON.stringify(report));

@@ -1,0 +1,165 @@
+"""The playground (GET /) and the offline API docs (/docs): served files, their pinned copies, and the pages
+driven in headless Chromium by tests/page_browser.mjs against a real server on the tiny random bundle."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import warnings
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+from omniskel.model.export.json_format import json_schema
+from omniskel.service.page import WEB
+from tests.conftest import ROOT
+from tests.test_export_formats import run_validator
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARTEFACTS = ROOT / "test-artefacts" / "page"  # screenshots and downloaded files (git-ignored)
+PAGE_LOAD_LIMIT_BYTES = 600_000  # issue 25: HTML + JS + CSS, transferred compressed
+# service/web/vendor/<file> is a copy of node_modules/<file>, the version package-lock.json pins.
+VENDORED = {
+    "three/LICENSE": "three/LICENSE",
+    "three/build/three.module.js": "three/build/three.module.js",
+    "three/build/three.core.js": "three/build/three.core.js",
+    "three/examples/jsm/loaders/GLTFLoader.js": "three/examples/jsm/loaders/GLTFLoader.js",
+    "three/examples/jsm/controls/OrbitControls.js": "three/examples/jsm/controls/OrbitControls.js",
+    "three/examples/jsm/utils/BufferGeometryUtils.js": "three/examples/jsm/utils/BufferGeometryUtils.js",
+    "three/examples/jsm/utils/SkeletonUtils.js": "three/examples/jsm/utils/SkeletonUtils.js",
+    "swagger-ui/LICENSE": "swagger-ui-dist/LICENSE",
+    "swagger-ui/NOTICE": "swagger-ui-dist/NOTICE",
+    "swagger-ui/swagger-ui-bundle.js": "swagger-ui-dist/swagger-ui-bundle.js",
+    "swagger-ui/swagger-ui.css": "swagger-ui-dist/swagger-ui.css",
+    "swagger-ui/favicon-32x32.png": "swagger-ui-dist/favicon-32x32.png",
+}
+
+
+def test_vendored_files_are_the_pinned_packages():
+    if not (ROOT / "node_modules" / "three").exists():
+        pytest.fail("node_modules is missing: run `npm ci` (make does it)")
+    vendor = WEB / "vendor"
+    stale = [
+        f"cp node_modules/{source} service/web/vendor/{copy}"
+        for copy, source in VENDORED.items()
+        if not (vendor / copy).is_file()
+        or (vendor / copy).read_bytes() != (ROOT / "node_modules" / source).read_bytes()
+    ]
+    assert not stale, "service/web/vendor differs from package-lock.json's packages; refresh with:\n" + "\n".join(stale)
+    shipped = {str(p.relative_to(vendor)) for p in vendor.rglob("*") if p.is_file()}
+    assert shipped == set(VENDORED), "every vendored file is listed in VENDORED"
+
+
+def test_static_files_are_compressed_and_pages_load_nothing_external(tiny_server):
+    with tiny_server.client() as c:
+        page = c.get("/")
+        assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+        docs = c.get("/docs")
+        assert docs.status_code == 200 and 'href="/"' in docs.text
+        for html in (page.text, docs.text):
+            assert not re.search(r"""(src|href)=["']?(https?:)?//""", html), "a page loads from another host"
+        script = c.get("/static/vendor/three/build/three.core.js", headers={"Accept-Encoding": "gzip"})
+        assert script.status_code == 200 and script.headers["content-encoding"] == "gzip"
+        assert script.num_bytes_downloaded < len(script.content) / 3  # on the wire vs decoded by httpx
+        missing = c.get("/static/no-such-file.js")
+        assert missing.status_code == 404 and missing.json()["error"]["code"] == "not_found"
+        assert c.get("/redoc").status_code == 404  # ReDoc needs a CDN; /docs is the reference
+
+
+# ---- in a real browser ------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def browser_report(tiny_server) -> dict:
+    """One browser session over both pages (tests/page_browser.mjs); its JSON report."""
+    if not CHROMIUM.exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"{CHROMIUM} is missing under CI: .ci/run installs it (apt-get install chromium)")
+        pytest.skip(f"{CHROMIUM} is not installed (apt-get install chromium); CI installs it and runs these")
+    node = shutil.which("node")
+    if node is None or not (ROOT / "node_modules" / "playwright-core").exists():
+        pytest.fail("node or playwright-core is missing: run `npm ci` (make does it)")
+    shutil.rmtree(ARTEFACTS, ignore_errors=True)
+    out = subprocess.run(
+        [node, str(ROOT / "tests" / "page_browser.mjs"), tiny_server.http, str(ARTEFACTS)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr[-4000:]
+    report = json.loads(out.stdout)
+    (ARTEFACTS / "report.json").write_text(json.dumps(report, indent=2))
+    return report
+
+
+def assert_clean(log: dict) -> None:
+    assert log["consoleErrors"] == [] and log["failedRequests"] == [] and log["httpErrors"] == [], log
+    assert log["foreignRequests"] == [], log
+
+
+def test_playground_loads_small_and_offline(browser_report):
+    load = browser_report["load"]
+    print(f"page load: {load['bytes']} bytes transferred over {len(load['files'])} requests")
+    assert load["bytes"] <= PAGE_LOAD_LIMIT_BYTES, load
+    assert load["encodings"]["/static/vendor/three/build/three.core.js"] == "gzip"
+    assert_clean(browser_report["playground"])
+
+
+def test_generate_shows_a_moving_skeleton(browser_report):
+    play = browser_report["play"]
+    print(
+        "latency (ms):", {k: play[k] for k in ("generateMs", "firstMotionMs", "afterResponseMs")}, "warm:", play["warm"]
+    )
+    assert play["screenshotsDiffer"], "the canvas did not change in 0.5 s"
+    assert play["frames"][0] != play["frames"][1], "the frame counter did not advance"
+    assert play["counter"].endswith("/ 60") and play["fps"] == "30 fps"  # 2 s at 30 fps, as asked
+    assert play["seed"] == "7" and play["model"].startswith("omniskel-tiny")
+    assert play["fit"].startswith("max ")
+    assert play["pause"] == {"pressed": "false", "held": True}, "Space did not pause"
+    assert browser_report["history"] == 2  # Generate, then Enter in the prompt
+    assert '"seed":7' in browser_report["curl"] and "/v1/generate" in browser_report["curl"]
+
+
+def test_every_download_is_accepted_by_its_reader(browser_report):
+    files = {name: Path(path) for name, path in browser_report["downloads"].items()}
+    assert {p.name for p in files.values()} == {f"omniskel-7.{ext}" for ext in ("bvh", "glb", "usdc", "json")}
+    with warnings.catch_warnings():  # bvhio imports pyglm under its deprecated name
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", PendingDeprecationWarning)
+        import bvhio
+    bvh = bvhio.readAsBvh(str(files["BVH"]))
+    assert bvh.FrameCount == 60 and bvh.FrameTime == pytest.approx(1 / 30)
+    (issues,) = run_validator([files["GLB"]])
+    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
+    from pxr import Usd, UsdSkel, UsdValidation
+
+    stage = Usd.Stage.Open(str(files["USD"]))
+    registry_ = UsdValidation.ValidationRegistry()
+    errors = UsdValidation.ValidationContext(registry_.GetOrLoadAllValidators()).Validate(stage)
+    assert [e.GetMessage() for e in errors if not e.HasNoError()] == []
+    assert stage.GetDefaultPrim().IsA(UsdSkel.Root) and stage.GetEndTimeCode() == 59
+    motion = json.loads(files["JSON"].read_text())
+    jsonschema.validate(motion, json_schema())
+    assert motion["seed"] == 7 and motion["frames"] == 60  # the same motion as the one on screen
+
+
+def test_api_errors_show_next_to_their_field(browser_report):
+    errors = browser_report["errors"]
+    assert "longer than the 1.5 m limit" in errors["bone"]  # Height and Legs at their maximum
+    assert "9.8" in errors["duration"]  # 30 s
+    assert "message" in errors["viewer"]  # the canvas is not left blank without a word
+    log = errors["log"]
+    assert log["httpErrors"] == [f"422 POST {browser_report['origin']}/v1/generate"] * 2
+    assert all("422" in message for message in log["consoleErrors"]), log  # Chromium logs each 4xx
+    assert log["failedRequests"] == [] and log["foreignRequests"] == []
+
+
+def test_docs_load_offline_and_link_the_playground(browser_report):
+    docs = browser_report["docs"]
+    print(f"/docs load: {docs['bytes']} bytes transferred")
+    assert docs["operations"] >= 10 and docs["playgroundLink"] == "/"
+    assert_clean(docs["log"])
