@@ -79,6 +79,9 @@ def test_wheel_ships_configs_proto_and_data_but_no_weights(wheel):
     # the weights (CC BY-NC 4.0) stay out: neither models/ nor any weight file anywhere
     assert (ROOT / "models" / "default" / "bundle.json").is_file()
     assert not [n for n in names if n.startswith(_in_wheel(paths.MODELS_DIR)) or n.endswith(".safetensors")]
+    # the playground and the offline /docs, with their pinned three.js and Swagger UI copies (service/page.py)
+    web = ["index.html", "page.js", "page.css", "vendor/three/build/three.core.js", "vendor/swagger-ui/swagger-ui.css"]
+    assert {f"omniskel/service/web/{f}" for f in web} <= names
     # the benchmarks live together, none in the runtime packages
     assert {f"omniskel/bench/{m}.py" for m in ("mro", "pipeline", "export", "serve")} <= names
     assert not [n for n in names if "bench" in n and not n.startswith("omniskel/bench/")]
@@ -228,6 +231,9 @@ def test_installed_cli_makes_a_bundle_generates_and_serves(installed, outside, t
         request = {"text": "a person waves", "skeleton": {"preset": "child"}, "duration_s": 1, "format": "bvh"}
         status, body = _get(f"{base}/v1/generate", request)
         assert status == 200 and body.startswith(b"HIERARCHY")
+        status, page = _get(f"{base}/")
+        assert status == 200 and b"/static/page.js" in page
+        assert _get(f"{base}/static/vendor/three/build/three.module.js")[0] == 200
         with grpc.insecure_channel(f"127.0.0.1:{grpc_port}") as channel:
             health = health_pb2_grpc.HealthStub(channel).Check(health_pb2.HealthCheckRequest(service=""), timeout=30)
         assert health.status == health_pb2.HealthCheckResponse.SERVING

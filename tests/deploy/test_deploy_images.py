@@ -263,7 +263,7 @@ def test_wheel_built_from_the_image_sources_has_every_module(tmp_path):
     for package, folder in package_dir.items():
         prefix = package.replace(".", "/")
         for rel in tracked:
-            if rel.startswith(folder + "/") and Path(rel).suffix in {".py", ".json", ".yaml"}:
+            if rel.startswith(folder + "/") and Path(rel).suffix in {".py", ".json", ".yaml", ".html", ".js", ".css"}:
                 expected.add(prefix + rel[len(folder) :])
     assert expected, "no tracked sources found"
     assert not expected - packaged, sorted(expected - packaged)
