@@ -286,7 +286,7 @@ function frameSkeleton(root) {
   const center = box.getCenter(new THREE.Vector3());
   const size = Math.max(...box.getSize(new THREE.Vector3()).toArray(), 0.5);
   viewer.controls.target.copy(center);
-  viewer.camera.position.set(center.x + size * 1.0, center.y + size * 0.4, center.z + size * 2.2);
+  viewer.camera.position.set(center.x + size * 0.8, center.y + size * 0.5, center.z + size * 1.5);
 }
 
 function setPlaying(playing) {
