@@ -1,11 +1,12 @@
 // Drive the playground (GET /) and the API docs (/docs) in headless Chromium, as a person would, by accessible
 // name; print one JSON report for tests/service/test_page.py to check (and for a person to read the figures).
-// Usage: node tests/page_browser.mjs BASE_URL ARTEFACT_DIR   (playwright-core from package-lock.json)
+// Usage: node tests/page_browser.mjs BASE_URL ARTEFACT_DIR [API_KEY]   (playwright-core from package-lock.json)
+// With API_KEY (a server with keys on) it checks only the key prompt; without, the playground and /docs.
 import fs from "node:fs";
 import path from "node:path";
 import { chromium } from "playwright-core";
 
-const [base, artefacts] = process.argv.slice(2);
+const [base, artefacts, apiKey] = process.argv.slice(2);
 const origin = new URL(base).origin;
 const CHROMIUM = process.env.CHROMIUM || "/usr/bin/chromium";
 // The flags this machine needs (no sandbox as root in CI, no GPU, nothing phoning home).
@@ -85,6 +86,39 @@ const frameNumber = async (page) => Number((await page.locator("#frame-counter")
 
 const report = { origin };
 
+if (apiKey) {
+  await keyScenario();
+  await browser.close();
+  console.log(JSON.stringify(report));
+  process.exit(0);
+}
+
+/** Keys on: the page asks for one, generates with it, keeps it in this tab (reload) and not in a new one. */
+async function keyScenario() {
+  const { page, log } = await watchedPage();
+  await page.goto(`${base}/`, { waitUntil: "networkidle" });
+  const key = page.getByLabel("API key", { exact: true });
+  const asked = await description(key);
+  await key.fill(apiKey);
+  await page.getByLabel("Duration", { exact: true }).fill("1");
+  await page.getByRole("button", { name: "Generate" }).click();
+  await page.waitForFunction(() => performance.getEntriesByName("omniskel:first-frame").length > 0);
+  const skeletons = await page.getByLabel("Skeleton", { exact: true }).locator("option").count();
+  const counter = await page.locator("#frame-counter").textContent();
+  await page.reload({ waitUntil: "networkidle" });
+  const afterReload = await key.inputValue();
+  const other = await context.newPage();
+  await other.goto(`${base}/`, { waitUntil: "networkidle" });
+  report.key = {
+    asked,
+    skeletons,
+    counter,
+    afterReload,
+    otherTab: await other.getByLabel("API key", { exact: true }).inputValue(),
+    log: summary(log),
+  };
+}
+
 // ---- the playground: load, generate, watch, download -----------------------------------------------------
 {
   const { page, log } = await watchedPage();
@@ -99,6 +133,7 @@ const report = { origin };
   await page.getByLabel("Prompt", { exact: true }).fill("a person waves the right hand");
   await page.getByLabel("Duration", { exact: true }).fill("2");
   await page.getByLabel("Seed", { exact: true }).fill("7");
+  await page.getByLabel("FPS", { exact: true }).selectOption("30");
   await page.getByRole("button", { name: "Generate" }).click();
   await page.waitForFunction(() => performance.getEntriesByName("omniskel:first-frame").length > 0);
   const canvas = page.locator("canvas");

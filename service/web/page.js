@@ -427,9 +427,11 @@ $("request").addEventListener("input", (event) => {
 $("reroll").addEventListener("click", () => {
   $("seed").value = Math.floor(Math.random() * 2 ** 31);
 });
-$("api-key").addEventListener("change", () => {
+$("api-key").addEventListener("input", () => {
   state.apiKey = $("api-key").value.trim();
   sessionStorage.setItem(KEY_STORAGE, state.apiKey);
+});
+$("api-key").addEventListener("change", () => {
   clearErrors();
   loadCatalogue();
 });

@@ -73,27 +73,37 @@ def test_static_files_are_compressed_and_pages_load_nothing_external(tiny_server
 # ---- in a real browser ------------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def browser_report(tiny_server) -> dict:
-    """One browser session over both pages (tests/page_browser.mjs); its JSON report."""
+def require_browser() -> None:
+    """Skip without Chromium, except under CI, where these tests must run."""
     if not CHROMIUM.exists():
         if os.environ.get("CI"):
             pytest.fail(f"{CHROMIUM} is missing under CI: .ci/run installs it (apt-get install chromium)")
         pytest.skip(f"{CHROMIUM} is not installed (apt-get install chromium); CI installs it and runs these")
+
+
+def run_browser(base: str, artefacts: Path, *args: str) -> dict:
+    """tests/page_browser.mjs against `base`; its JSON report (also written to artefacts/report.json)."""
     node = shutil.which("node")
     if node is None or not (ROOT / "node_modules" / "playwright-core").exists():
         pytest.fail("node or playwright-core is missing: run `npm ci` (make does it)")
-    shutil.rmtree(ARTEFACTS, ignore_errors=True)
+    shutil.rmtree(artefacts, ignore_errors=True)
     out = subprocess.run(
-        [node, str(ROOT / "tests" / "page_browser.mjs"), tiny_server.http, str(ARTEFACTS)],
+        [node, str(ROOT / "tests" / "page_browser.mjs"), base, str(artefacts), *args],
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert out.returncode == 0, out.stderr[-4000:]
     report = json.loads(out.stdout)
-    (ARTEFACTS / "report.json").write_text(json.dumps(report, indent=2))
+    (artefacts / "report.json").write_text(json.dumps(report, indent=2))
     return report
+
+
+@pytest.fixture(scope="module")
+def browser_report(tiny_server) -> dict:
+    """One browser session over both pages, without API keys."""
+    require_browser()
+    return run_browser(tiny_server.http, ARTEFACTS / "open")
 
 
 def assert_clean(log: dict) -> None:
@@ -163,3 +173,20 @@ def test_docs_load_offline_and_link_the_playground(browser_report):
     print(f"/docs load: {docs['bytes']} bytes transferred")
     assert docs["operations"] >= 10 and docs["playgroundLink"] == "/"
     assert_clean(docs["log"])
+
+
+def test_with_api_keys_the_page_asks_for_one_and_keeps_it_for_the_tab(start_server, tiny_pipeline, tiny_bundle):
+    require_browser()
+    key = "playground-key-1"
+    server = start_server(pipeline=tiny_pipeline, bundle_path=tiny_bundle, warmup=False, api_keys=[key])
+    with server.client() as c:
+        assert c.get("/").status_code == 200 and c.get("/static/page.js").status_code == 200  # the page is open
+        assert c.get("/v1/skeletons/presets").status_code == 401  # the API is not
+    report = run_browser(server.http, ARTEFACTS / "keys", key)["key"]
+    assert "needs an API key" in report["asked"]
+    assert report["skeletons"] == 5 and report["counter"].endswith("/ 20")  # 1 s at 20 fps, with the key
+    assert report["afterReload"] == key and report["otherTab"] == ""  # sessionStorage: this tab only
+    log = report["log"]
+    assert log["httpErrors"] == [f"401 GET {server.http}/v1/skeletons/presets"], log  # before the key
+    assert len(log["consoleErrors"]) == 1 and "401" in log["consoleErrors"][0], log
+    assert log["failedRequests"] == [] and log["foreignRequests"] == []
