@@ -181,6 +181,21 @@ async function keyScenario() {
   await page.getByRole("button", { name: "Copy as curl" }).click();
   report.curl = await page.locator("#curl").textContent();
   await page.screenshot({ path: path.join(artefacts, "playground.png") });
+  // Keyboard: the tab order from the prompt to Generate.
+  await page.getByLabel("Prompt", { exact: true }).focus();
+  report.tabOrder = [];
+  for (let i = 0; i < 15 && report.tabOrder.at(-1) !== "generate"; i++) {
+    await page.keyboard.press("Tab");
+    report.tabOrder.push(await page.evaluate(() => document.activeElement.id));
+  }
+  // A narrow window: one column, nothing wider than the window, the viewer still drawn.
+  await page.setViewportSize({ width: 400, height: 800 });
+  await page.waitForTimeout(300);
+  report.narrow = await page.evaluate(() => ({
+    overflow: document.documentElement.scrollWidth - window.innerWidth,
+    canvasWidth: document.querySelector("canvas").clientWidth,
+  }));
+  await page.screenshot({ path: path.join(artefacts, "narrow.png"), fullPage: true });
   report.playground = summary(log);
   await page.close();
 }

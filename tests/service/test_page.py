@@ -134,6 +134,13 @@ def test_generate_shows_a_moving_skeleton(browser_report):
     assert '"seed":7' in browser_report["curl"] and "/v1/generate" in browser_report["curl"]
 
 
+def test_keyboard_order_and_a_narrow_window(browser_report):
+    parts = ["part-legs", "part-arms", "part-torso", "part-head"]
+    assert browser_report["tabOrder"] == ["skeleton", "height", *parts, "duration", "fps", "seed", "reroll", "generate"]
+    narrow = browser_report["narrow"]
+    assert narrow["overflow"] <= 0 and 300 < narrow["canvasWidth"] <= 400, narrow
+
+
 def test_every_download_is_accepted_by_its_reader(browser_report):
     files = {name: Path(path) for name, path in browser_report["downloads"].items()}
     assert {p.name for p in files.values()} == {f"omniskel-7.{ext}" for ext in ("bvh", "glb", "usdc", "json")}
