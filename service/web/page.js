@@ -157,7 +157,7 @@ async function showApiError(response) {
   } else if (error.details?.length) {
     for (const { loc, msg } of error.details) {
       const { field, prefix } = fieldOf(loc);
-      showError(field, prefix ? `${prefix.replace("_", " ")}: ${msg}.` : `${msg}.`);
+      showError(field, prefix ? `${prefix.replaceAll("_", " ")}: ${msg}.` : `${msg}.`);
     }
   } else {
     showError("generate", `${error.message}.`);
@@ -206,7 +206,7 @@ function createViewer() {
     camera.aspect = w / Math.max(h, 1);
     camera.updateProjectionMatrix();
   }).observe(canvas);
-  const clock = new THREE.Clock();
+  const timer = new THREE.Timer();
   const foot = new THREE.Vector3();
   const v = { scene, camera, controls, marks, clip: null, playing: true };
 
@@ -219,9 +219,10 @@ function createViewer() {
     camera.position.add(shift);
   }
 
-  renderer.setAnimationLoop(() => {
+  renderer.setAnimationLoop((time) => {
+    timer.update(time);
+    const dt = timer.getDelta();
     const clip = v.clip;
-    const dt = clock.getDelta();
     if (clip) {
       if (v.playing) clip.mixer.update(dt);
       const frame = Math.min(clip.frames - 1, Math.floor(clip.action.time * clip.fps + 1e-6));
@@ -435,13 +436,13 @@ $("api-key").addEventListener("change", () => {
   clearErrors();
   loadCatalogue();
 });
-$("play").addEventListener("click", () => setPlaying(!viewer.playing));
+$("play").addEventListener("click", () => setPlaying(!viewer?.playing));
 $("frame").addEventListener("input", seekFrame);
 for (const link of document.querySelectorAll("#downloads a")) link.addEventListener("click", download);
 $("copy-curl").addEventListener("click", copyCurl);
 document.addEventListener("keydown", (event) => {
   const typing = event.target.closest("input, select, textarea, button, a");
-  if (event.key === " " && !typing && state.current) {
+  if (event.key === " " && !typing && viewer?.clip) {
     event.preventDefault();
     setPlaying(!viewer.playing);
   }
