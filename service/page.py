@@ -22,7 +22,7 @@ SWAGGER_UI = f"{STATIC_URL}/vendor/swagger-ui"
 
 
 def add_page(app: FastAPI) -> None:
-    """Mount the static files (gzip-compressed: three.js is ~2 MB raw, ~0.45 MB compressed) and the two pages.
+    """Mount the static files (gzip: the three.js modules are 2.1 MB raw, 0.42 MB compressed) and the two pages.
     The app must be created with docs_url=None, so FastAPI does not add its CDN-loading /docs."""
     app.mount(STATIC_URL, GZipMiddleware(StaticFiles(directory=WEB), compresslevel=6), name="static")
 
