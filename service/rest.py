@@ -28,6 +28,7 @@ from omniskel.model.skeleton import preset_descriptions, presets, skeleton_json_
 from . import errors
 from .errors import ErrorResponse, ServiceError, invalid_request
 from .jobs import PROGRESS_STAGES
+from .page import add_page
 from .request_to_file import GenerateBody, generate_file, negotiate_format
 from .runtime import Runtime, request_id
 from .settings import PROBE_PATHS
@@ -162,6 +163,8 @@ def create_app(runtime: Runtime) -> FastAPI:
     app = FastAPI(
         title="OmniSkel",
         version=__version__,
+        docs_url=None,  # served offline by page.add_page, with the playground at /
+        redoc_url=None,  # ReDoc loads from a CDN; /docs is the API reference
         description=(
             "Text-to-motion on any 22-joint skeleton, without retargeting. All errors share one JSON shape: "
             '`{"error": {"code", "message", "details": [{"loc", "msg"}], "request_id"}}`.'
@@ -418,6 +421,8 @@ def create_app(runtime: Runtime) -> FastAPI:
         responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}}}},
         tags=["health"],
     )
+
+    add_page(app)
 
     if settings.cors_origins:
         app.add_middleware(
