@@ -6,6 +6,8 @@ the features, MRO and the exporters, so every part of the project agrees on what
 
 from __future__ import annotations
 
+import itertools
+
 import torch
 
 from .skeleton import CHILDREN, DEPTH_LEVELS, NUM_JOINTS, PARENTS
@@ -13,18 +15,50 @@ from .skeleton import CHILDREN, DEPTH_LEVELS, NUM_JOINTS, PARENTS
 EPS = 1e-8
 
 
-def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    aw, ax, ay, az = a.unbind(-1)
-    bw, bx, by, bz = b.unbind(-1)
-    return torch.stack(
-        (
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ),
-        dim=-1,
+def _along_joints(joints: list[int]) -> slice | list[int]:
+    """Index of `joints` on the joint axis: a slice (a view, no copy) where they are consecutive or all one joint
+    (that one then broadcasts), else the list. Canonical joints are numbered level by level, so most are."""
+    first = joints[0]
+    if joints == [first] * len(joints):
+        return slice(first, first + 1)
+    if joints == list(range(first, first + len(joints))):
+        return slice(first, first + len(joints))
+    return joints
+
+
+# The tree as joint-axis indices for level-at-a-time kinematics. Every joint's parent is on the level above, so
+# _LEVELS holds, per depth level below the root, (its joints, their parents' places on the level above).
+_LEVELS = tuple(
+    (_along_joints(list(level)), _along_joints([above.index(PARENTS[j]) for j in level]))
+    for above, level in itertools.pairwise(DEPTH_LEVELS)
+)
+_KABSCH_JOINTS = [j for j in range(NUM_JOINTS) if len(CHILDREN[j]) > 1]  # pelvis, spine3: 3 children each
+_KABSCH_CHILDREN = [_along_joints(list(CHILDREN[j])) for j in _KABSCH_JOINTS]
+_KABSCH = tuple(zip(_KABSCH_JOINTS, _KABSCH_CHILDREN, strict=True))
+# Single-child joints per depth level: (joints, their children, their parents).
+_SWING_LEVELS = tuple(
+    (
+        _along_joints(joints),
+        _along_joints([CHILDREN[j][0] for j in joints]),
+        _along_joints([PARENTS[j] for j in joints]),
     )
+    for joints in ([j for j in level if len(CHILDREN[j]) == 1] for level in DEPTH_LEVELS)
+    if joints
+)
+_LEAVES = [j for j in range(NUM_JOINTS) if not CHILDREN[j]]
+_LEAF_PARENTS = [PARENTS[j] for j in _LEAVES]
+_PARENT_OR_SELF = [0, *PARENTS[1:]]
+
+
+def quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Hamilton product a ⊗ b. Each component sums its four products left to right, as the written-out formula
+    (aw·bw − ax·bx − ay·by − az·bz, …) rounds them, but in ten tensor ops instead of thirty."""
+    bw, bx, by, bz = b.unbind(-1)
+    _, nx, ny, nz = (-b).unbind(-1)
+    b_terms = torch.stack((bw, nx, ny, nz, bx, bw, bz, ny, by, nz, bw, bx, bz, by, nx, bw), dim=-1)
+    terms = a[..., None, :] * b_terms.unflatten(-1, (4, 4))  # (..., 4 components, 4 terms)
+    t0, t1, t2, t3 = terms.unbind(-1)
+    return t0 + t1 + t2 + t3
 
 
 def quat_conj(q: torch.Tensor) -> torch.Tensor:
@@ -44,17 +78,16 @@ def quat_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     v = v / v.norm(dim=-1, keepdim=True).clamp_min(EPS)
     w = 1.0 + (u * v).sum(-1, keepdim=True)
     axis = torch.cross(u, v, dim=-1)
-    # Opposite vectors: rotate by π about any axis orthogonal to u.
-    opposite = w.squeeze(-1) < 1e-6
-    if opposite.any():
-        ortho = torch.cross(u, u.new_tensor([1.0, 0.0, 0.0]).expand_as(u), dim=-1)
-        ortho = torch.where(
-            ortho.norm(dim=-1, keepdim=True) < 1e-6,
-            torch.cross(u, u.new_tensor([0.0, 1.0, 0.0]).expand_as(u), dim=-1),
-            ortho,
-        )
-        axis = torch.where(opposite[..., None], ortho, axis)
-        w = torch.where(opposite[..., None], torch.zeros_like(w), w)
+    # Opposite vectors: rotate by π about any axis orthogonal to u (selected without asking the host whether any are).
+    opposite = w < 1e-6  # (..., 1)
+    ortho = torch.cross(u, u.new_tensor([1.0, 0.0, 0.0]).expand_as(u), dim=-1)
+    ortho = torch.where(
+        ortho.norm(dim=-1, keepdim=True) < 1e-6,
+        torch.cross(u, u.new_tensor([0.0, 1.0, 0.0]).expand_as(u), dim=-1),
+        ortho,
+    )
+    axis = torch.where(opposite, ortho, axis)
+    w = torch.where(opposite, torch.zeros_like(w), w)
     q = torch.cat((w, axis), dim=-1)
     return q / q.norm(dim=-1, keepdim=True).clamp_min(EPS)
 
@@ -159,18 +192,17 @@ def yaw_quat(angle: torch.Tensor) -> torch.Tensor:
 
 def forward_kinematics(local_quats: torch.Tensor, offsets: torch.Tensor, root_position: torch.Tensor) -> torch.Tensor:
     """World joint positions (..., 22, 3) from local rotations (..., 22, 4), rest offsets (..., 22, 3)
-    (broadcast) and the root position (..., 3). Joint 0's local rotation is its world rotation."""
-    shape = local_quats.shape[:-2]
-    offsets = offsets.expand(shape + offsets.shape[-2:])
-    world_rot: list[torch.Tensor | None] = [None] * NUM_JOINTS
-    world_pos: list[torch.Tensor | None] = [None] * NUM_JOINTS
-    world_rot[0], world_pos[0] = local_quats[..., 0, :], root_position
-    for level in DEPTH_LEVELS[1:]:
-        for j in level:
-            p = PARENTS[j]
-            world_pos[j] = world_pos[p] + quat_rotate(world_rot[p], offsets[..., j, :])
-            world_rot[j] = quat_mul(world_rot[p], local_quats[..., j, :])
-    return torch.stack(world_pos, dim=-2)  # type: ignore[arg-type]
+    (broadcast) and the root position (..., 3). Joint 0's local rotation is its world rotation. One step per
+    depth level: the joints of a level only need their parents' world rotation and position."""
+    offsets = offsets.expand(local_quats.shape[:-2] + offsets.shape[-2:])
+    rot, pos = local_quats[..., :1, :], root_position[..., None, :]  # world rotations, positions of one level
+    level_positions = [pos]
+    for joints, parents in _LEVELS:
+        parent_rot = rot[..., parents, :]
+        pos = pos[..., parents, :] + quat_rotate(parent_rot, offsets[..., joints, :])
+        rot = quat_mul(parent_rot, local_quats[..., joints, :])
+        level_positions.append(pos)
+    return torch.cat(level_positions, dim=-2)  # canonical joints are numbered level by level
 
 
 def _kabsch(rest: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -189,33 +221,26 @@ def solve_rotations(positions: torch.Tensor, offsets: torch.Tensor) -> torch.Ten
 
     Single-child joints: the minimal swing from the rest bone direction to the frame's bone direction,
     applied on top of the parent's rotation, so twist is inherited and continuous over time. Joints with
-    several children (pelvis, spine3): the best-fitting rotation of all child directions (Kabsch). Leaves
-    keep their parent's orientation (identity local rotation).
+    several children (pelvis, spine3): the best-fitting rotation of all child directions (Kabsch), which needs
+    no parent, so both are solved first in one batch. Leaves keep their parent's orientation (identity local
+    rotation). The single-child joints are then solved one depth level at a time.
     """
     offsets = offsets.to(positions.dtype).expand(positions.shape[:-2] + (NUM_JOINTS, 3))
     rest_dir = offsets / offsets.norm(dim=-1, keepdim=True).clamp_min(EPS)
-    identity = positions.new_zeros(positions.shape[:-2] + (4,))
-    identity[..., 0] = 1.0
-    world: list[torch.Tensor] = [identity] * NUM_JOINTS
-    for level in DEPTH_LEVELS:
-        for j in level:
-            parent_rot = world[PARENTS[j]] if j > 0 else identity
-            children = CHILDREN[j]
-            if not children:
-                world[j] = parent_rot
-                continue
-            target = positions[..., list(children), :] - positions[..., j : j + 1, :]
-            if len(children) == 1:
-                c = children[0]
-                swing = quat_between(quat_rotate(parent_rot, rest_dir[..., c, :]), target[..., 0, :])
-                world[j] = quat_mul(swing, parent_rot)
-            else:
-                target = target / target.norm(dim=-1, keepdim=True).clamp_min(EPS)
-                world[j] = matrix_to_quat(_kabsch(rest_dir[..., list(children), :], target))
-    world_q = torch.stack(world, dim=-2)
-    parents = [0] + list(PARENTS[1:])
-    local = quat_mul(quat_conj(world_q[..., parents, :]), world_q)
-    local[..., 0, :] = world_q[..., 0, :]
+    world = positions.new_empty(positions.shape[:-2] + (NUM_JOINTS, 4))
+    rest = torch.stack([rest_dir[..., c, :] for c in _KABSCH_CHILDREN], dim=-3)  # (..., 2, 3, 3)
+    target = torch.stack([positions[..., c, :] - positions[..., j : j + 1, :] for j, c in _KABSCH], dim=-3)
+    target = target / target.norm(dim=-1, keepdim=True).clamp_min(EPS)
+    for j, q in zip(_KABSCH_JOINTS, matrix_to_quat(_kabsch(rest, target)).unbind(-2), strict=True):
+        world[..., j, :] = q
+    for joints, children, parents in _SWING_LEVELS:
+        parent_rot = world[..., parents, :].clone()  # a copy: autograd keeps it while `world` is written on
+        bone = positions[..., children, :] - positions[..., joints, :]
+        swing = quat_between(quat_rotate(parent_rot, rest_dir[..., children, :]), bone)
+        world[..., joints, :] = quat_mul(swing, parent_rot)
+    world[..., _LEAVES, :] = world[..., _LEAF_PARENTS, :]
+    local = quat_mul(quat_conj(world[..., _PARENT_OR_SELF, :]), world)
+    local[..., 0, :] = world[..., 0, :]
     return local / local.norm(dim=-1, keepdim=True)
 
 

@@ -10,6 +10,7 @@ whose directions disagree with the rest pose), the deviation is reported as `fit
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -89,12 +90,13 @@ def frame_count(native_frames: int, fps: int) -> int:
     return (2 * native_frames * fps + NATIVE_FPS) // (2 * NATIVE_FPS)
 
 
-def _continuous_signs(quats: np.ndarray) -> np.ndarray:
-    """Flip q → −q (same rotation) along time so consecutive quaternions of each joint have dot ≥ 0."""
-    dots = np.einsum("tjk,tjk->tj", quats[1:], quats[:-1])
-    flips = np.concatenate([np.zeros((1, quats.shape[1]), dtype=bool), dots < 0])
-    sign = np.where(np.logical_xor.accumulate(flips, axis=0), -1.0, 1.0)
-    return quats * sign[..., None]
+def _continuous_signs(quats: torch.Tensor) -> torch.Tensor:
+    """Flip q → −q (same rotation) along time (dim −3 of (..., F, 22, 4)) so consecutive quaternions of each
+    joint have dot ≥ 0."""
+    flips = (quats[..., 1:, :, :] * quats[..., :-1, :, :]).sum(-1) < 0  # (..., F − 1, 22)
+    first = flips.new_zeros(flips.shape[:-2] + (1, flips.shape[-1]))
+    flipped = torch.cat((first, flips), dim=-2).cumsum(-2) % 2  # (..., F, 22)
+    return quats * (1 - 2 * flipped.to(quats.dtype))[..., None]
 
 
 def _validate(clip: MotionClip, fps: Any) -> list[dict[str, Any]]:
@@ -118,46 +120,123 @@ def _validate(clip: MotionClip, fps: Any) -> list[dict[str, Any]]:
     return errors
 
 
+@dataclass(frozen=True)
+class RigBatch:
+    """The tensor part of B rigs, on the device of the positions they were solved from. Past a clip's own frame
+    count (`frames`) its rows are padding."""
+
+    rotations: torch.Tensor  # (B, F, 22, 4) local rotations, sign-continuous over time
+    root_translation: torch.Tensor  # (B, F, 3)
+    positions: torch.Tensor  # (B, F, 22, 3) FK(rotations, offsets, root_translation)
+    fit_error_mm: torch.Tensor  # (B, 2): (max, mean) of |FK(rig) − input positions| at the native rate
+    frames: tuple[int, ...]  # output frames of each clip
+
+
+def solve_rig_batch(
+    positions: torch.Tensor, frames: Sequence[int], offsets: torch.Tensor, fps: Sequence[int]
+) -> RigBatch:
+    """Solve, resample and FK B clips of different lengths, skeletons and frame rates at once.
+
+    positions: (B, T, 22, 3) at 20 fps, each clip's rows past its `frames[b]` filled with its last frame;
+    offsets: (B, 22, 3) rest offsets; fps: each clip's output rate (from OUTPUT_FPS). Everything is computed on
+    positions' device and dtype; frames and fps are host integers, so nothing waits for the device. A clip gets
+    the same numbers alone as in any batch."""
+    offsets = offsets.to(positions)[:, None]  # (B, 1, 22, 3)
+    native_rot = solve_rotations(positions, offsets)  # (B, T, 22, 4)
+    native_root = positions[..., 0, :]  # (B, T, 3)
+    fitted = forward_kinematics(native_rot, offsets, native_root)  # (B, T, 22, 3)
+    error_mm = (fitted - positions).norm(dim=-1) * 1000.0  # (B, T, 22)
+    fit_error = torch.stack([torch.stack((e[:t].max(), e[:t].mean())) for e, t in zip(error_mm, frames, strict=True)])
+    native_rot = _continuous_signs(native_rot)
+
+    out_frames = tuple(frame_count(t, f) for t, f in zip(frames, fps, strict=True))
+    shape = (len(frames), max(out_frames))
+    rotations = positions.new_zeros(shape + native_rot.shape[-2:])
+    root = positions.new_zeros(shape + (3,))
+    world = positions.new_zeros(shape + fitted.shape[-2:])
+    # At the native rate the rig is the solved one: FK of the sign-flipped rotations gives `fitted` bit for bit.
+    native = [b for b, f in enumerate(fps) if f == NATIVE_FPS]
+    if native:
+        t = positions.shape[1]
+        rotations[native, :t], root[native, :t], world[native, :t] = (
+            native_rot[native],
+            native_root[native],
+            fitted[native],
+        )
+    resampled = [b for b, f in enumerate(fps) if f != NATIVE_FPS]
+    if resampled:
+        # Output frame i sits at time i / fps, i.e. at fractional native frame i × 20 / fps (held at the end).
+        rate = positions.new_tensor([fps[b] for b in resampled])[:, None]  # (R, 1)
+        last = torch.tensor([frames[b] - 1 for b in resampled], device=positions.device)[:, None]  # (R, 1)
+        steps = torch.arange(shape[1], dtype=positions.dtype, device=positions.device)  # (F,)
+        source = torch.minimum(steps * NATIVE_FPS / rate, last.to(positions.dtype))  # (R, F)
+        i0 = source.floor().long()
+        i1 = torch.minimum(i0 + 1, last)
+        w = (source - i0)[..., None]  # (R, F, 1)
+        clip = torch.arange(len(resampled), device=positions.device)[:, None]  # (R, 1)
+        rot, native_root_r = native_rot[resampled], native_root[resampled]
+        rot = quat_slerp(rot[clip, i0], rot[clip, i1], w[..., None])  # (R, F, 22, 4)
+        root_r = native_root_r[clip, i0] * (1 - w) + native_root_r[clip, i1] * w  # (R, F, 3)
+        rotations[resampled] = _continuous_signs(rot)
+        root[resampled] = root_r
+        world[resampled] = forward_kinematics(rot, offsets[resampled], root_r)
+    return RigBatch(rotations, root, world, fit_error, out_frames)
+
+
+def build_rigs(clips: Sequence[MotionClip], fps: Sequence[int], device: torch.device | str = "cpu") -> list[Rig]:
+    """One rig per clip (clip b at fps[b]), solved in one batch on `device` (float64): what a batched pipeline
+    calls once per batch. Raises ExportError for the first invalid clip, its fields under ["clips", b]."""
+    for b, (clip, rate) in enumerate(zip(clips, fps, strict=True)):
+        errors = _validate(clip, rate)
+        if errors:
+            raise ExportError([{**e, "loc": ["clips", b, *e["loc"]]} for e in errors])
+    return _build(clips, [int(f) for f in fps], device)  # 30.0 is accepted as 30
+
+
 def build_rig(clip: MotionClip, fps: int = NATIVE_FPS) -> Rig:
     """Solve local rotations + root translation for `clip`, resample to `fps` (slerp / linear) and FK it."""
     errors = _validate(clip, fps)
     if errors:
         raise ExportError(errors)
-    fps = int(fps)  # 30.0 is accepted as 30
-    positions = torch.as_tensor(np.asarray(clip.positions, dtype=np.float64))  # (T, 22, 3)
-    offsets = torch.as_tensor(clip.skeleton.offsets, dtype=torch.float64)  # (22, 3)
-    native_rot = solve_rotations(positions, offsets)  # (T, 22, 4)
-    native_root = positions[:, 0]  # (T, 3)
-    fitted = forward_kinematics(native_rot, offsets, native_root)
-    error_mm = (fitted - positions).norm(dim=-1) * 1000.0
+    return _build([clip], [int(fps)], "cpu")[0]
 
-    rotations = torch.as_tensor(_continuous_signs(native_rot.numpy()))
-    root = native_root
-    T = positions.shape[0]
-    if fps != NATIVE_FPS:
-        # Output frame i sits at time i / fps, i.e. at fractional native frame i × 20 / fps (held at the end).
-        source = (torch.arange(frame_count(T, fps), dtype=torch.float64) * NATIVE_FPS / fps).clamp(max=T - 1)
-        i0 = source.floor().long()
-        i1 = (i0 + 1).clamp(max=T - 1)
-        w = (source - i0)[:, None]  # (F, 1)
-        rotations = quat_slerp(rotations[i0], rotations[i1], w[:, None])
-        root = root[i0] * (1 - w) + root[i1] * w
-    world = forward_kinematics(rotations, offsets, root)
 
-    rest_y = clip.skeleton.rest_positions()[:, 1]
-    return Rig(
-        joint_names=tuple(clip.joint_names),
-        parents=PARENTS,
-        offsets=clip.skeleton.offsets.astype(np.float64),
-        rest_root=np.array([0.0, -rest_y.min(), 0.0]),
-        fps=int(fps),
-        rotations=_continuous_signs(rotations.numpy()),
-        root_translation=root.numpy(),
-        positions=world.numpy(),
-        fit_error_mm=(float(error_mm.max()), float(error_mm.mean())),
-        seed=None if clip.seed is None else int(clip.seed),
-        model=clip.model,
+def _build(clips: Sequence[MotionClip], fps: list[int], device: torch.device | str) -> list[Rig]:
+    frames = [len(clip.positions) for clip in clips]
+    padded = np.empty((len(clips), max(frames), NUM_JOINTS, 3))
+    for row, clip, t in zip(padded, clips, frames, strict=True):
+        row[:t] = clip.positions
+        row[t:] = row[t - 1]
+    offsets = np.stack([clip.skeleton.offsets for clip in clips]).astype(np.float64)
+    batch = solve_rig_batch(
+        torch.as_tensor(padded, device=device), frames, torch.as_tensor(offsets, device=device), fps
     )
+    rotations, root, world = (
+        batch.rotations.cpu().numpy(),
+        batch.root_translation.cpu().numpy(),
+        batch.positions.cpu().numpy(),
+    )
+    fit_error = batch.fit_error_mm.cpu().tolist()
+    rigs = []
+    for b, clip in enumerate(clips):
+        f = batch.frames[b]
+        rest_y = clip.skeleton.rest_positions()[:, 1]
+        rigs.append(
+            Rig(
+                joint_names=tuple(clip.joint_names),
+                parents=PARENTS,
+                offsets=offsets[b],
+                rest_root=np.array([0.0, -rest_y.min(), 0.0]),
+                fps=fps[b],
+                rotations=rotations[b, :f],
+                root_translation=root[b, :f],
+                positions=world[b, :f],
+                fit_error_mm=(fit_error[b][0], fit_error[b][1]),
+                seed=None if clip.seed is None else int(clip.seed),
+                model=clip.model,
+            )
+        )
+    return rigs
 
 
 def quat_to_matrix_np(q: np.ndarray) -> np.ndarray:
