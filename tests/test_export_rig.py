@@ -5,18 +5,21 @@ from __future__ import annotations
 import json
 import math
 from fractions import Fraction
+from typing import Any
 
 import numpy as np
 import pytest
 import torch
+from torch.overrides import TorchFunctionMode
 
 from omniskel.model.bvh import _axis_rotation
 from omniskel.model.export import OUTPUT_FPS, ExportError, MotionClip, export, formats, get_format, write
 from omniskel.model.export.bench import BENCH_FRAMES, procedural_motion, run_export_benchmark
 from omniskel.model.export.bvh import euler_zxy_degrees
-from omniskel.model.export.rig import build_rig, frame_count, proxy_mesh
+from omniskel.model.export.rig import build_rig, frame_count, proxy_mesh, solve_rig_batch
 from omniskel.model.kinematics import matrix_to_quat
 from omniskel.model.skeleton import presets
+from tests.fake_cuda import fake_cuda
 
 
 @pytest.fixture(scope="module")
@@ -179,3 +182,59 @@ def test_benchmark_reports_every_format():
     assert summary["frames"] == BENCH_FRAMES and set(summary["formats"]) == set(formats())
     for entry in summary["formats"].values():
         assert entry["bytes"] > 1000 and entry["total_ms"] >= entry["write_ms"] > 0
+
+
+class _IndexingAsAtenOps(TorchFunctionMode):
+    """What fake_cuda cannot run on a CPU-only build, lowered to the aten ops it stands for: Python indexing
+    (x[...] and x[...] = v), Tensor.new_tensor and Tensor.copy_ open a CUDA device guard in their Python bindings,
+    which raises 'not linked with support for cuda devices' before the fake tensors are reached."""
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
+        kwargs = kwargs or {}
+        if func is torch.Tensor.new_tensor:
+            return torch.tensor(args[1], dtype=kwargs.get("dtype", args[0].dtype), device=args[0].device)
+        if func is torch.Tensor.copy_:
+            return torch.ops.aten.copy_(*args, **kwargs)
+        if func in (torch.Tensor.__getitem__, torch.Tensor.__setitem__):
+            view, advanced = _basic_indexing(args[0], args[1])
+            if func is torch.Tensor.__getitem__:
+                return torch.ops.aten.index.Tensor(view, advanced) if advanced else view
+            value = torch.as_tensor(args[2], dtype=view.dtype, device=view.device)
+            return torch.ops.aten.index_put_(view, advanced, value) if advanced else torch.ops.aten.copy_(view, value)
+        return func(*args, **kwargs)
+
+
+def _basic_indexing(x: torch.Tensor, index: Any) -> tuple[torch.Tensor, list[torch.Tensor | None]]:
+    """x[index] as a view from None / int / slice / Ellipsis entries, plus the advanced (list or tensor) indices
+    as aten.index takes them (None for the dims they leave alone)."""
+    index = index if isinstance(index, tuple) else (index,)
+    if Ellipsis in index:
+        at = index.index(Ellipsis)
+        rest = sum(i is not None and i is not Ellipsis for i in index)
+        index = index[:at] + (slice(None),) * (x.dim() - rest) + index[at + 1 :]
+    dim, advanced = 0, []
+    for i in index:
+        if i is None:
+            x, dim = x.unsqueeze(dim), dim + 1
+        elif isinstance(i, int):
+            x = x.select(dim, i)
+        elif isinstance(i, slice):
+            x, dim = torch.ops.aten.slice.Tensor(x, dim, i.start, i.stop, i.step or 1), dim + 1
+        else:
+            advanced += [None] * (dim - len(advanced)) + [torch.as_tensor(i, device=x.device)]
+            dim += 1
+    return x, advanced
+
+
+@pytest.mark.fake_cuda
+def test_rig_solve_stays_on_the_device_of_its_inputs():
+    """The tensor part of the rig solve (kinematics + resampling) on a fake CUDA device: every tensor it makes
+    must live there (a CPU constant mixed in raises), and it must not read data back to decide anything."""
+    offsets = torch.as_tensor(np.stack([presets()[name].offsets for name in ("child", "default", "stocky")]))
+    with fake_cuda(), _IndexingAsAtenOps():
+        positions = torch.zeros(3, 41, 22, 3, dtype=torch.float64).to("cuda")
+        batch = solve_rig_batch(positions, [41, 17, 1], offsets.to("cuda"), [20, 30, 60])
+        outputs = (batch.rotations, batch.root_translation, batch.positions, batch.fit_error_mm)
+        assert all(t.device.type == "cuda" and t.dtype == torch.float64 for t in outputs)
+    assert batch.frames == (41, 26, 3) and batch.rotations.shape == (3, 41, 22, 4)
+    assert batch.positions.shape == (3, 41, 22, 3) and batch.fit_error_mm.shape == (3, 2)
