@@ -16,6 +16,7 @@ from omniskel.model.bvh import _axis_rotation
 from omniskel.model.export import OUTPUT_FPS, ExportError, MotionClip, export, formats, get_format, write
 from omniskel.model.export.bench import BENCH_FRAMES, procedural_motion, run_export_benchmark
 from omniskel.model.export.bvh import euler_zxy_degrees
+from omniskel.model.export.fixed import format_fixed, nested_json
 from omniskel.model.export.rig import build_rig, frame_count, proxy_mesh, solve_rig_batch
 from omniskel.model.kinematics import matrix_to_quat
 from omniskel.model.skeleton import presets
@@ -238,3 +239,20 @@ def test_rig_solve_stays_on_the_device_of_its_inputs():
         assert all(t.device.type == "cuda" and t.dtype == torch.float64 for t in outputs)
     assert batch.frames == (41, 26, 3) and batch.rotations.shape == (3, 41, 22, 4)
     assert batch.positions.shape == (3, 41, 22, 3) and batch.fit_error_mm.shape == (3, 2)
+
+
+def test_fixed_decimals_print_what_percent_formatting_prints():
+    """fixed.py against `%` itself: random magnitudes, exact halves (k / 2^n), values a hair either side of a
+    half, negative zero and tiny negatives, and integers that need many digits."""
+    rng = np.random.default_rng(4)
+    halves = rng.integers(-(10**6), 10**6, 3000) / 2.0 ** rng.integers(1, 30, 3000)
+    near_half = np.array([0.5e-6, 2.5e-6, 1.0000005, 2.0000005, 0.00000049999999, 999999.9999995])
+    values = np.concatenate(
+        (rng.normal(size=5000) * 10.0 ** rng.integers(-8, 6, 5000), halves, near_half, -near_half, [0.0, -0.0, -1e-9])
+    )
+    after = rng.choice(np.array([b" ", b"\n", b"],[", b""]), size=len(values))
+    for decimals in (6, 7):
+        expected = b"".join(b"%.*f%s" % (decimals, v, s) for v, s in zip(values.tolist(), after.tolist()))
+        assert format_fixed(values, decimals, after) == expected
+    nested = rng.normal(size=(3, 4, 2))
+    np.testing.assert_allclose(json.loads(nested_json(nested, 6)), nested, rtol=0, atol=5e-7)  # shape and values

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .fixed import format_fixed
 from .rig import ExportError, Rig, quat_to_matrix_np
 
 UNITS = {"cm": 100.0, "m": 1.0}
@@ -69,6 +70,6 @@ def write_bvh(rig: Rig, units: str = "cm") -> bytes:
     angles = euler_zxy_degrees(rig.rotations)[:, order]  # (F, 22, 3)
     values = np.concatenate((rig.root_translation * scale, angles.reshape(rig.frames, -1)), axis=1)
     lines += ["MOTION", f"Frames: {rig.frames}", f"Frame Time: {1.0 / rig.fps:.8f}"]
-    row = " ".join(["%.6f"] * values.shape[1]) + "\n"
-    body = (row * rig.frames) % tuple(values.ravel().tolist())  # one C-level format call for all frames
-    return ("\n".join(lines) + "\n" + body).encode()
+    after = np.full(values.shape, b" ")
+    after[:, -1] = b"\n"
+    return ("\n".join(lines) + "\n").encode() + format_fixed(values, 6, after)

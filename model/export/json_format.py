@@ -1,7 +1,8 @@
 """JSON writer: the rig and its world positions as plain arrays, for scripts and web viewers.
 
-Per-frame arrays are written with fixed decimals (positions 1 µm, quaternions 1e-7), which keeps files small and far below
-the 0.1 mm agreement the formats promise; rest offsets and bone lengths are written at full precision.
+Per-frame arrays are written with fixed decimals (positions 1 µm, quaternions 1e-7; fixed.py prints them as `%`
+would, in a few numpy operations), which keeps files small and far below the 0.1 mm agreement the formats promise;
+rest offsets and bone lengths are written at full precision.
 The layout is documented by motion.schema.json (`json_schema()`).
 """
 
@@ -12,8 +13,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from .fixed import nested_json
 from .rig import Rig
 
 SCHEMA_FILE = Path(__file__).with_name("motion.schema.json")
@@ -22,15 +22,6 @@ SCHEMA_FILE = Path(__file__).with_name("motion.schema.json")
 @cache
 def json_schema() -> dict[str, Any]:
     return json.loads(SCHEMA_FILE.read_text())
-
-
-def _fixed(array: np.ndarray, decimals: int) -> str:
-    """JSON text of a nested numeric array with fixed decimals, formatted in one C-level `%` call
-    (json.dumps spends ~1 µs per float in repr; a 196-frame motion has ~31 000 of them)."""
-    template = "%." + str(decimals) + "f"
-    for size in reversed(array.shape):
-        template = "[" + ",".join([template] * size) + "]"
-    return template % tuple(array.ravel().tolist())
 
 
 def write_json(rig: Rig) -> bytes:
@@ -48,11 +39,11 @@ def write_json(rig: Rig) -> bytes:
         "fit_error_mm": {"max": rig.fit_error_mm[0], "mean": rig.fit_error_mm[1]},
     }
     bulk = {
-        "positions": _fixed(rig.positions, 6),
-        "rotations": _fixed(rig.rotations[..., [1, 2, 3, 0]], 7),
-        "root_translation": _fixed(rig.root_translation, 6),
+        "positions": nested_json(rig.positions, 6),
+        "rotations": nested_json(rig.rotations[..., [1, 2, 3, 0]], 7),
+        "root_translation": nested_json(rig.root_translation, 6),
     }
-    parts = [f"{json.dumps(k)}:{json.dumps(v, separators=(',', ':'))}" for k, v in small.items()]
-    parts += [f'"{k}":{text}' for k, text in bulk.items()]
-    parts += [f"{json.dumps(k)}:{json.dumps(v, separators=(',', ':'))}" for k, v in rest.items()]
-    return ("{" + ",".join(parts) + "}").encode()
+    parts = [f"{json.dumps(k)}:{json.dumps(v, separators=(',', ':'))}".encode() for k, v in small.items()]
+    parts += [f'"{k}":'.encode() + text for k, text in bulk.items()]
+    parts += [f"{json.dumps(k)}:{json.dumps(v, separators=(',', ':'))}".encode() for k, v in rest.items()]
+    return b"{" + b",".join(parts) + b"}"
