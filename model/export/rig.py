@@ -260,24 +260,22 @@ def proxy_mesh(rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     Returns points (V, 3), normals (V, 3), triangle indices (N, 3) and the joint of each point (V,).
     """
     rest = rig.rest_world()
-    points, joints = [], []
-    for j in range(1, NUM_JOINTS):
-        p = rig.parents[j]
-        a, b = rest[p], rest[j]
-        d = b - a
-        length = float(np.linalg.norm(d))
-        axis = d / length
-        helper = np.eye(3)[np.argmin(np.abs(axis))]
-        u = np.cross(axis, helper)
-        u /= np.linalg.norm(u)
-        v = np.cross(axis, u)
-        mid, r = a + 0.2 * d, 0.1 * length
-        ring = [mid + r * u, mid + r * v, mid - r * u, mid - r * v]  # counter-clockwise seen from b
-        for k in range(4):
-            points += [a, ring[(k + 1) % 4], ring[k], b, ring[k], ring[(k + 1) % 4]]
-        joints += [p] * 24
-    pts = np.array(points)  # (V, 3), three points per triangle
+    joints = np.arange(1, NUM_JOINTS)
+    parents = np.array(rig.parents)[joints]
+    a, b = rest[parents], rest[joints]  # (21, 3) bone start and end
+    d = b - a
+    length = np.linalg.norm(d, axis=1, keepdims=True)
+    axis = d / length
+    helper = np.eye(3)[np.argmin(np.abs(axis), axis=1)]
+    u = np.cross(axis, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(axis, u)
+    mid, r = a + 0.2 * d, 0.1 * length
+    ring = np.stack((mid + r * u, mid + r * v, mid - r * u, mid - r * v), axis=1)  # (21, 4, 3) ccw seen from b
+    after = np.roll(ring, -1, axis=1)  # the ring's next corner
+    start, end = np.repeat(a[:, None], 4, axis=1), np.repeat(b[:, None], 4, axis=1)
+    pts = np.stack((start, after, ring, end, ring, after), axis=2).reshape(-1, 3)  # (V, 3), three points a triangle
     tri = np.arange(len(pts)).reshape(-1, 3)
     normals = np.cross(pts[tri[:, 1]] - pts[tri[:, 0]], pts[tri[:, 2]] - pts[tri[:, 0]])
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    return pts, np.repeat(normals, 3, axis=0), tri, np.array(joints)
+    return pts, np.repeat(normals, 3, axis=0), tri, np.repeat(parents, 24)
