@@ -53,14 +53,12 @@ def format_fixed(values: np.ndarray, decimals: int, after: np.ndarray) -> bytes:
         rest, chunks[:, g] = np.divmod(rest, 10_000)
     chunks[:, 0] = rest
     digits = _FOUR_DIGITS[chunks].view(np.uint8).reshape(len(x), width)  # (N, width) ASCII
-    # Leading zeros are dropped down to the units digit: a number with k integer digits keeps its last k + decimals.
-    int_digits = np.searchsorted(10 ** np.arange(1, 19, dtype=np.int64), whole, side="right") + 1  # (N,)
-    digits *= np.arange(width) >= (width - decimals - int_digits)[:, None]
+    # Leading zeros are dropped down to the units digit: the digit worth 10^k stays where whole ≥ 10^k.
+    leading = width - decimals - 1  # digit columns left of the units digit
+    digits[:, :leading] *= whole[:, None] >= 10 ** np.arange(leading, 0, -1, dtype=np.int64)
 
     point = 1 + width - decimals
-    cells = np.zeros(
-        (len(x), point + 1 + decimals + after.itemsize), dtype=np.uint8
-    )  # sign, digits, ., decimals, after
+    cells = np.zeros((len(x), point + 1 + decimals + after.itemsize), dtype=np.uint8)  # sign digits . decimals after
     cells[:, 0] = np.signbit(x) * ord("-")
     cells[:, 1:point] = digits[:, : width - decimals]
     cells[:, point] = ord(".")
@@ -71,15 +69,9 @@ def format_fixed(values: np.ndarray, decimals: int, after: np.ndarray) -> bytes:
 
 def nested_json(values: np.ndarray, decimals: int) -> bytes:
     """JSON text of a nested numeric array, e.g. [[1.000,2.000],[3.000,4.000]], with fixed decimals."""
-    shape = values.shape
-    index = np.indices(shape).reshape(len(shape), -1)  # (ndim, N) multi-index of every number
-    # closing = how many arrays end after a number: its innermost indices that sit at their axis' end, in a row
-    closing = np.zeros(index.shape[1], dtype=np.int64)
-    ends = np.ones(index.shape[1], dtype=bool)
-    for axis in reversed(range(len(shape))):
-        ends &= index[axis] == shape[axis] - 1
-        closing += ends
-    separators = np.array([b"]" * c + b"," + b"[" * c for c in range(len(shape) + 1)])
-    after = separators[closing]
-    after[-1] = b"]" * len(shape)
-    return b"[" * len(shape) + format_fixed(values, decimals, after)
+    ndim = values.ndim
+    after = np.full(values.shape, b",", dtype=f"S{2 * ndim + 1}")  # room for "]]],[[["
+    for k in range(1, ndim + 1):  # after the last number of k nested arrays: close them, open the next k
+        after[(Ellipsis,) + (-1,) * k] = b"]" * k + b"," + b"[" * k
+    after[(-1,) * ndim] = b"]" * ndim
+    return b"[" * ndim + format_fixed(values, decimals, after)

@@ -68,12 +68,13 @@ def _stage(rig: Rig, mesh: bool) -> Usd.Stage:
     translations = np.broadcast_to(local_rest.astype(np.float32), (rig.frames, *local_rest.shape)).copy()
     translations[:, 0] = rig.root_translation
     xyzw = np.ascontiguousarray(rig.rotations[..., [1, 2, 3, 0]], dtype=np.float32)  # Gf.Quatf memory order
-    translate_attr = animation.CreateTranslationsAttr()
-    rotate_attr = animation.CreateRotationsAttr()
-    with Sdf.ChangeBlock():
+    translate_path = animation.CreateTranslationsAttr().GetPath()
+    rotate_path = animation.CreateRotationsAttr().GetPath()
+    layer = stage.GetRootLayer()
+    with Sdf.ChangeBlock():  # time samples straight into the layer: half the cost of Usd.Attribute.Set
         for f in range(rig.frames):
-            translate_attr.Set(Vt.Vec3fArray.FromNumpy(translations[f]), Usd.TimeCode(f))
-            rotate_attr.Set(Vt.QuatfArray.FromNumpy(xyzw[f]), Usd.TimeCode(f))
+            layer.SetTimeSample(translate_path, f, Vt.Vec3fArray.FromNumpy(translations[f]))
+            layer.SetTimeSample(rotate_path, f, Vt.QuatfArray.FromNumpy(xyzw[f]))
     animation.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((len(joints), 3), dtype=np.float16)))
     UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets([Sdf.Path(ANIMATION_PATH)])
 
@@ -83,14 +84,14 @@ def _stage(rig: Rig, mesh: bool) -> Usd.Stage:
         body.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points.astype(np.float32)))
         body.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(normals.astype(np.float32)))
         body.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
-        body.CreateFaceVertexCountsAttr(Vt.IntArray([3] * len(triangles)))
-        body.CreateFaceVertexIndicesAttr(Vt.IntArray(triangles.ravel().tolist()))
+        body.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(triangles), 3, dtype=np.int32)))
+        body.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(triangles.ravel().astype(np.int32)))
         body.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
         body.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*points.min(0)), Gf.Vec3f(*points.max(0))]))
         binding = UsdSkel.BindingAPI.Apply(body.GetPrim())
         binding.CreateSkeletonRel().SetTargets([Sdf.Path(SKELETON_PATH)])
-        binding.CreateJointIndicesPrimvar(False, 1).Set(Vt.IntArray(owner.tolist()))
-        binding.CreateJointWeightsPrimvar(False, 1).Set(Vt.FloatArray([1.0] * len(owner)))
+        binding.CreateJointIndicesPrimvar(False, 1).Set(Vt.IntArray.FromNumpy(owner.astype(np.int32)))
+        binding.CreateJointWeightsPrimvar(False, 1).Set(Vt.FloatArray.FromNumpy(np.ones(len(owner), dtype=np.float32)))
         binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
     return stage
 
