@@ -106,13 +106,18 @@ def _bench_mro(args: argparse.Namespace) -> int:
 
 
 def _bench_export_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--repeats", type=int, default=5, help="runs per figure; each figure is their median")
+    p.add_argument("--fps", type=int, default=20, help="output frame rate (20 = the native rate, no resampling)")
+    p.add_argument("--batch", type=int, default=16, help="clips in the batched rig solve, reported per clip")
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (1: how an export worker runs)")
 
 
 def _bench_export(args: argparse.Namespace) -> int:
     from omniskel.model.export.bench import run_export_benchmark
 
-    return _print(run_export_benchmark(repeats=args.repeats))
+    return _print(
+        run_export_benchmark(fps=args.fps, repeats=args.repeats, torch_threads=args.threads, batch=args.batch)
+    )
 
 
 def _bench_serve_args(p: argparse.ArgumentParser) -> None:

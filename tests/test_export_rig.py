@@ -179,10 +179,12 @@ def test_custom_joint_names_reach_every_format(rigid_clip, tmp_path):
 
 
 def test_benchmark_reports_every_format():
-    summary = run_export_benchmark(repeats=1)
+    summary = run_export_benchmark(repeats=1, batch=2)
     assert summary["frames"] == BENCH_FRAMES and set(summary["formats"]) == set(formats())
+    assert summary["batched_solve_ms_per_clip"] > 0 and summary["solve_goal_met"] == (summary["solve_ms"] <= 2.0)
     for entry in summary["formats"].values():
         assert entry["bytes"] > 1000 and entry["total_ms"] >= entry["write_ms"] > 0
+        assert entry["goal_met"] == (entry["write_ms"] <= entry["goal_ms"])
 
 
 class _IndexingAsAtenOps(TorchFunctionMode):

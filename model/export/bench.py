@@ -1,20 +1,21 @@
-"""Export benchmark: time to write a 196-frame motion (9.8 s at 20 fps, the longest clip) in every format.
+"""Export benchmark: time to solve and write a 196-frame motion (9.8 s at 20 fps, the longest clip) in every format.
 
 `omniskel bench export` calls `run_export_benchmark()`. Without a motion it times a procedural one (the
 writers' cost depends on the frame count, not on the motion); pass generated positions to also see
-their fit error. Times are medians over `repeats` runs, in milliseconds; the goal is ≤ 50 ms per format
-including the rotation solve.
+their fit error. Times are medians over `repeats` runs, in milliseconds, each printed next to its goal
+(issue 20): the rig solve ≤ 2 ms, every writer ≤ 4 ms, BVH and JSON ≤ 2 ms. The batched solve
+(`build_rigs`, what the service can call once per batch) is timed too, per clip.
 
-torch_threads: the solve is a few hundred tiny tensor ops; torch's intra-op pool only adds hand-off cost
-there, and on a busy 2-core machine that cost dominates (solve 8–20 ms with 1 thread, 40–200 ms with 2 at
-load 4–6). The benchmark therefore runs with 1 intra-op thread by default, which is how an export worker
-should run; pass None to measure with the process's current setting.
+torch_threads: the solve is a few hundred small tensor ops; torch's intra-op pool only adds hand-off cost
+there, and on a busy 2-core machine that cost dominates. The benchmark therefore runs with 1 intra-op thread by
+default, which is how an export worker should run; pass None to measure with the process's current setting.
 """
 
 from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -23,10 +24,11 @@ import torch
 from ..kinematics import forward_kinematics, yaw_quat
 from ..skeleton import NUM_JOINTS, Skeleton, presets
 from .registry import formats, write_rig
-from .rig import NATIVE_FPS, MotionClip, build_rig
+from .rig import NATIVE_FPS, MotionClip, build_rig, build_rigs
 
 BENCH_FRAMES = 196
-GOAL_MS = 50.0
+SOLVE_GOAL_MS = 2.0
+WRITE_GOALS_MS = {"bvh": 2.0, "glb": 4.0, "gltf": 4.0, "usdc": 4.0, "usda": 4.0, "json": 2.0}
 
 
 def procedural_motion(skeleton: Skeleton, frames: int = BENCH_FRAMES) -> np.ndarray:
@@ -49,52 +51,70 @@ def run_export_benchmark(
     fps: int = NATIVE_FPS,
     repeats: int = 5,
     torch_threads: int | None = 1,
+    batch: int = 16,
 ) -> dict[str, Any]:
-    """Per-format write times (ms) for one motion; returns and prints a summary dict."""
+    """Solve and per-format write times (ms) for one motion, and the batched solve per clip of `batch` clips;
+    returns and prints a summary dict."""
     previous = torch.get_num_threads()
     if torch_threads is not None:
         torch.set_num_threads(torch_threads)
     try:
-        return _run(positions, skeleton, fps, repeats)
+        return _run(positions, skeleton, fps, repeats, batch)
     finally:
         torch.set_num_threads(previous)
 
 
-def _run(positions: np.ndarray | None, skeleton: Skeleton | None, fps: int, repeats: int) -> dict[str, Any]:
+def _median_ms(work: Callable[[], object], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        work()
+        times.append((time.perf_counter() - start) * 1000)
+    return statistics.median(times)
+
+
+def _verdict(ms: float, goal_ms: float) -> str:
+    return f"goal ≤ {goal_ms:.0f} ms  {'met' if ms <= goal_ms else 'NOT MET'}"
+
+
+def _run(positions: np.ndarray | None, skeleton: Skeleton | None, fps: int, repeats: int, batch: int) -> dict[str, Any]:
     skeleton = skeleton or presets()["default"]
     if positions is None:
         positions = procedural_motion(skeleton)
     clip = MotionClip(positions=positions, skeleton=skeleton, seed=0, model="benchmark")
-    solve_ms = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        rig = build_rig(clip, fps)
-        solve_ms.append((time.perf_counter() - start) * 1000)
-    solve = statistics.median(solve_ms)
+    rig = build_rig(clip, fps)
+    solve = _median_ms(lambda: build_rig(clip, fps), repeats)
+    skeletons = list(presets().values())  # a batch of the motion on every preset in turn
+    clips = [MotionClip(positions, skeletons[b % len(skeletons)], seed=b) for b in range(batch)]
+    batched = _median_ms(lambda: build_rigs(clips, [fps] * batch), repeats) / batch
     results: dict[str, Any] = {}
     for name in formats():
-        times, size = [], 0
-        for _ in range(repeats):
-            start = time.perf_counter()
-            size = len(write_rig(rig, name))
-            times.append((time.perf_counter() - start) * 1000)
-        write = statistics.median(times)
-        results[name] = {"write_ms": round(write, 2), "total_ms": round(write + solve, 2), "bytes": size}
+        write = _median_ms(lambda name=name: write_rig(rig, name), repeats)
+        results[name] = {
+            "write_ms": round(write, 2),
+            "total_ms": round(write + solve, 2),
+            "bytes": len(write_rig(rig, name)),
+            "goal_ms": WRITE_GOALS_MS[name],
+            "goal_met": write <= WRITE_GOALS_MS[name],
+        }
     summary = {
         "frames": rig.frames,
         "fps": rig.fps,
         "torch_threads": torch.get_num_threads(),
+        "repeats": repeats,
         "solve_ms": round(solve, 2),
+        "solve_goal_ms": SOLVE_GOAL_MS,
+        "solve_goal_met": solve <= SOLVE_GOAL_MS,
+        "batch": batch,
+        "batched_solve_ms_per_clip": round(batched, 2),
         "fit_error_mm": {"max": rig.fit_error_mm[0], "mean": rig.fit_error_mm[1]},
-        "goal_ms": GOAL_MS,
         "formats": results,
     }
-    print(
-        f"export benchmark: {rig.frames} frames at {rig.fps} fps, rotation solve {solve:.1f} ms (median of {repeats})"
-    )
+    threads = torch.get_num_threads()
+    print(f"export benchmark: {rig.frames} frames at {rig.fps} fps, medians of {repeats}, {threads} torch thread(s)")
+    print(f"  rig solve                       {solve:6.2f} ms  {_verdict(solve, SOLVE_GOAL_MS)}")
+    print(f"  rig solve, batch of {batch:3d}, a clip {batched:6.2f} ms  {_verdict(batched, SOLVE_GOAL_MS)}")
     for name, r in results.items():
-        verdict = "ok" if r["total_ms"] <= GOAL_MS else "SLOW"
-        print(
-            f"  {name:5s} write {r['write_ms']:6.1f} ms  solve+write {r['total_ms']:6.1f} ms  {r['bytes']:>8d} B  {verdict}"
-        )
+        verdict = _verdict(r["write_ms"], r["goal_ms"])
+        print(f"  {name:5s} write {r['bytes']:>9,d} bytes   {r['write_ms']:6.2f} ms  {verdict}")
     return summary
