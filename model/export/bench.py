@@ -83,15 +83,15 @@ def _run(positions: np.ndarray | None, skeleton: Skeleton | None, fps: int, repe
         positions = procedural_motion(skeleton)
     clip = MotionClip(positions=positions, skeleton=skeleton, seed=0, model="benchmark")
     rig = build_rig(clip, fps)
-    solve = _median_ms(lambda: build_rig(clip, fps), repeats)
+    solve = round(_median_ms(lambda: build_rig(clip, fps), repeats), 2)
     skeletons = list(presets().values())  # a batch of the motion on every preset in turn
     clips = [MotionClip(positions, skeletons[b % len(skeletons)], seed=b) for b in range(batch)]
-    batched = _median_ms(lambda: build_rigs(clips, [fps] * batch), repeats) / batch
+    batched = round(_median_ms(lambda: build_rigs(clips, [fps] * batch), repeats) / batch, 2)
     results: dict[str, Any] = {}
     for name in formats():
-        write = _median_ms(lambda name=name: write_rig(rig, name), repeats)
+        write = round(_median_ms(lambda name=name: write_rig(rig, name), repeats), 2)
         results[name] = {
-            "write_ms": round(write, 2),
+            "write_ms": write,
             "total_ms": round(write + solve, 2),
             "bytes": len(write_rig(rig, name)),
             "goal_ms": WRITE_GOALS_MS[name],
@@ -102,11 +102,11 @@ def _run(positions: np.ndarray | None, skeleton: Skeleton | None, fps: int, repe
         "fps": rig.fps,
         "torch_threads": torch.get_num_threads(),
         "repeats": repeats,
-        "solve_ms": round(solve, 2),
+        "solve_ms": solve,
         "solve_goal_ms": SOLVE_GOAL_MS,
         "solve_goal_met": solve <= SOLVE_GOAL_MS,
         "batch": batch,
-        "batched_solve_ms_per_clip": round(batched, 2),
+        "batched_solve_ms_per_clip": batched,
         "fit_error_mm": {"max": rig.fit_error_mm[0], "mean": rig.fit_error_mm[1]},
         "formats": results,
     }
