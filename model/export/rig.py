@@ -202,6 +202,7 @@ def build_rig(clip: MotionClip, fps: int = NATIVE_FPS) -> Rig:
 
 
 def _build(clips: Sequence[MotionClip], fps: list[int], device: torch.device | str) -> list[Rig]:
+    """Validated clips → rigs: pad to the longest clip (its last frame repeated), solve once, cut each back."""
     frames = [len(clip.positions) for clip in clips]
     padded = np.empty((len(clips), max(frames), NUM_JOINTS, 3))
     for row, clip, t in zip(padded, clips, frames, strict=True):
