@@ -4,7 +4,9 @@
 writers' cost depends on the frame count, not on the motion); pass generated positions to also see
 their fit error. Times are medians over `repeats` runs, in milliseconds, each printed next to its goal
 (issue 20): the rig solve ≤ 2 ms, every writer ≤ 4 ms, BVH and JSON ≤ 2 ms. The batched solve
-(`build_rigs`, what the service can call once per batch) is timed too, per clip.
+(`build_rigs`, what the service can call once per batch) is timed too, per clip. The proxy bone mesh is cached
+per rest pose (rig.proxy_mesh), so these write times are those of a skeleton seen before; a new one adds the
+mesh once (about 0.3–0.8 ms on the project machine).
 
 torch_threads: the solve is a few hundred small tensor ops; torch's intra-op pool only adds hand-off cost
 there, and on a busy 2-core machine that cost dominates. The benchmark therefore runs with 1 intra-op thread by

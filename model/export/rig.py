@@ -10,6 +10,7 @@ whose directions disagree with the rest pose), the deviation is reported as `fit
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -258,11 +259,19 @@ def proxy_mesh(rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     """A flat-shaded octahedron ("bone shape") per bone, in the rest pose, each rigidly bound to the
     bone's parent joint, so a viewer shows the skeleton moving without a character mesh.
 
-    Returns points (V, 3), normals (V, 3), triangle indices (N, 3) and the joint of each point (V,).
+    Returns points (V, 3), normals (V, 3), triangle indices (N, 3) and the joint of each point (V,), read-only:
+    they depend on the rest pose only, so requests on one skeleton share them (cached).
     """
-    rest = rig.rest_world()
+    return _proxy_mesh(rig.rest_world().tobytes(), rig.parents)
+
+
+@functools.lru_cache(maxsize=64)
+def _proxy_mesh(
+    rest_world: bytes, parents_of: tuple[int, ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    rest = np.frombuffer(rest_world).reshape(NUM_JOINTS, 3)
     joints = np.arange(1, NUM_JOINTS)
-    parents = np.array(rig.parents)[joints]
+    parents = np.array(parents_of)[joints]
     a, b = rest[parents], rest[joints]  # (21, 3) bone start and end
     d = b - a
     length = np.linalg.norm(d, axis=1, keepdims=True)
@@ -279,4 +288,7 @@ def proxy_mesh(rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     tri = np.arange(len(pts)).reshape(-1, 3)
     normals = np.cross(pts[tri[:, 1]] - pts[tri[:, 0]], pts[tri[:, 2]] - pts[tri[:, 0]])
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    return pts, np.repeat(normals, 3, axis=0), tri, np.repeat(parents, 24)
+    mesh = pts, np.repeat(normals, 3, axis=0), tri, np.repeat(parents, 24)
+    for array in mesh:
+        array.setflags(write=False)
+    return mesh
