@@ -45,8 +45,21 @@ _SWING_LEVELS = tuple(
     for joints in ([j for j in level if len(CHILDREN[j]) == 1] for level in DEPTH_LEVELS)
     if joints
 )
-_LEAVES = [j for j in range(NUM_JOINTS) if not CHILDREN[j]]
-_LEAF_PARENTS = [PARENTS[j] for j in _LEAVES]
+
+
+def _runs(joints: list[int]) -> list[tuple[slice, slice]]:
+    """`joints` and their parents as pairs of slices, one pair per run of consecutive joints with consecutive
+    parents (a slice copy costs a fraction of an indexed one)."""
+    runs: list[list[int]] = []
+    for j in joints:
+        if runs and j == runs[-1][-1] + 1 and PARENTS[j] == PARENTS[runs[-1][-1]] + 1:
+            runs[-1].append(j)
+        else:
+            runs.append([j])
+    return [(slice(r[0], r[-1] + 1), slice(PARENTS[r[0]], PARENTS[r[-1]] + 1)) for r in runs]
+
+
+_LEAF_RUNS = _runs([j for j in range(NUM_JOINTS) if not CHILDREN[j]])  # leaves and their parents
 _PARENT_OR_SELF = [0, *PARENTS[1:]]
 
 
@@ -238,7 +251,8 @@ def solve_rotations(positions: torch.Tensor, offsets: torch.Tensor) -> torch.Ten
         bone = positions[..., children, :] - positions[..., joints, :]
         swing = quat_between(quat_rotate(parent_rot, rest_dir[..., children, :]), bone)
         world[..., joints, :] = quat_mul(swing, parent_rot)
-    world[..., _LEAVES, :] = world[..., _LEAF_PARENTS, :]
+    for leaves, parents in _LEAF_RUNS:
+        world[..., leaves, :] = world[..., parents, :]
     local = quat_mul(quat_conj(world[..., _PARENT_OR_SELF, :]), world)
     local[..., 0, :] = world[..., 0, :]
     return local / local.norm(dim=-1, keepdim=True)

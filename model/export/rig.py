@@ -151,12 +151,14 @@ def solve_rig_batch(
     native_rot = _continuous_signs(native_rot)
 
     out_frames = tuple(frame_count(t, f) for t, f in zip(frames, fps, strict=True))
+    # At the native rate the rig is the solved one: FK of the sign-flipped rotations gives `fitted` bit for bit.
+    native = [b for b, f in enumerate(fps) if f == NATIVE_FPS]
+    if len(native) == len(fps):
+        return RigBatch(native_rot, native_root, fitted, fit_error, out_frames)
     shape = (len(frames), max(out_frames))
     rotations = positions.new_zeros(shape + native_rot.shape[-2:])
     root = positions.new_zeros(shape + (3,))
     world = positions.new_zeros(shape + fitted.shape[-2:])
-    # At the native rate the rig is the solved one: FK of the sign-flipped rotations gives `fitted` bit for bit.
-    native = [b for b, f in enumerate(fps) if f == NATIVE_FPS]
     if native:
         t = positions.shape[1]
         rotations[native, :t], root[native, :t], world[native, :t] = (
