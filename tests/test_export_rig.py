@@ -17,7 +17,7 @@ from omniskel.model.export import OUTPUT_FPS, ExportError, MotionClip, export, f
 from omniskel.model.export.bench import BENCH_FRAMES, procedural_motion, run_export_benchmark
 from omniskel.model.export.bvh import euler_zxy_degrees
 from omniskel.model.export.fixed import format_fixed, nested_json
-from omniskel.model.export.rig import build_rig, frame_count, proxy_mesh, solve_rig_batch
+from omniskel.model.export.rig import build_rig, build_rigs, frame_count, proxy_mesh, solve_rig_batch
 from omniskel.model.kinematics import matrix_to_quat
 from omniskel.model.skeleton import presets
 from tests.fake_cuda import fake_cuda
@@ -258,3 +258,9 @@ def test_fixed_decimals_print_what_percent_formatting_prints():
         assert format_fixed(values, decimals, after) == expected
     nested = rng.normal(size=(3, 4, 2))
     np.testing.assert_allclose(json.loads(nested_json(nested, 6)), nested, rtol=0, atol=5e-7)  # shape and values
+
+
+def test_a_bad_clip_in_a_batch_is_named_by_its_place(rigid_clip):
+    with pytest.raises(ExportError) as error:
+        build_rigs([rigid_clip, rigid_clip], [20, 23])
+    assert error.value.details[0]["loc"] == ["clips", 1, "fps"]
