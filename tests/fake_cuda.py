@@ -12,10 +12,10 @@ with CUDA ones, as on a real GPU. What it cannot do:
 
 A CPU-only torch refuses some calls on fake CUDA tensors before fake dispatch sees them, with "PyTorch is not
 linked with support for cuda devices": moves (`.to("cuda")`, `.cuda()`), Python indexing and assignment, `~x`,
-`new_tensor`, convolutions (they take a CUDA device guard or ask for the CUDA backend). A TorchFunctionMode
+`new_tensor`, `copy_`, convolutions (they take a CUDA device guard or ask for the CUDA backend). A TorchFunctionMode
 answers those with the shape and dtype the meta device gives, wrapped as a fake CUDA tensor. It keeps the device
 check that CUDA makes: every tensor argument of more than zero dimensions must be on CUDA, except the indices
-and values of indexing, which CUDA also takes from the CPU."""
+and values of indexing and the source of a copy, which CUDA also takes from the CPU."""
 
 from __future__ import annotations
 
@@ -31,6 +31,7 @@ from torch.utils._pytree import tree_flatten, tree_map
 CUDA = torch.device("cuda", 0)
 _NO_CUDA = "not linked with support for cuda devices"
 _INDEXING = (torch.Tensor.__getitem__, torch.Tensor.__setitem__)
+_COPIES = (torch.Tensor.copy_,)  # CUDA copies from any device: only the destination is checked
 # Fake dispatch lets a CPU weight through a convolution of a CUDA input; CUDA refuses it, so these are checked first.
 _CONVOLUTIONS = (torch.conv1d, torch.conv2d, torch.conv3d, torch.conv_transpose1d, torch.conv_transpose2d)
 
@@ -84,7 +85,7 @@ class _CudaCallsOnMeta(TorchFunctionMode):
     @staticmethod
     def _check_devices(func, args, kwargs) -> None:  # type: ignore[no-untyped-def]
         """The device check a GPU makes: tensor arguments of more than 0 dimensions on CUDA (for indexing: self)."""
-        checked = args[:1] if func in _INDEXING else (*args, *kwargs.values())
+        checked = args[:1] if func in _INDEXING or func in _COPIES else (*args, *kwargs.values())
         for t in tree_flatten(checked)[0]:
             if isinstance(t, torch.Tensor) and t.device.type != "cuda" and t.dim() > 0:
                 raise FakeTensorDeviceMismatchError(func, CUDA, t.device)
