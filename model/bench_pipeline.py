@@ -3,6 +3,9 @@
 The networks' calls (text encoder, length estimator, both transformers' CFG forwards, SR-VAE decoder) are
 timed by wrapping them for the run; everything else in a stage (sampling, ranking, padding, MRO, copies) is
 "glue". Compare with the paper's Table 3: 38.73M parameters, 0.099 s, 1402 MB on an RTX 4090.
+
+`--profile` counts, with torch.profiler, the aten ops and host syncs of one batch per stage and per decoding
+step: what makes a GPU launch- and sync-bound, measured on any device.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torch.overrides import TorchFunctionMode
+from torch.profiler import ProfilerActivity, profile
 
 from .bundle import make_random_bundle
 from .pipeline import STAGES, GenerationRequest, GenerationResult, Pipeline
@@ -87,11 +92,13 @@ def run_pipeline_benchmark(
     device: str | None = None,
     threads: int | None = None,
     log: Callable[[str], None] | None = print,
+    profile: bool = False,
 ) -> dict[str, Any]:
     """Median over `repeats` runs (after one warm-up) per batch size of full-length requests. Returns
     {"model_id", "device", "threads", "parameters", "peak_memory_mb", "batches": {size: {...}}}, where
     each batch entry has per-stage seconds, "total", "per_request", "throughput" (requests/s), "network"
-    seconds and "glue_share" (1 − network / total)."""
+    seconds and "glue_share" (1 − network / total); with `profile`, also "profile" (`profile_pipeline` at
+    batch PROFILE_BATCH)."""
     pipe = bundle if isinstance(bundle, Pipeline) else Pipeline.from_bundle(bundle, device=device, threads=threads)
     out: dict[str, Any] = {
         "model_id": pipe.model_id,
@@ -130,6 +137,8 @@ def run_pipeline_benchmark(
         first, best = out["batches"][sizes[0]], max(out["batches"].values(), key=lambda r: r["throughput"])
         say(f"throughput gain, best batch vs batch {sizes[0]}: ×{best['throughput'] / first['throughput']:.2f}")
     say(f"peak memory: {out['peak_memory_mb']:.0f} MB ({'CUDA allocated' if pipe.device.type == 'cuda' else 'RSS'})")
+    if profile:
+        out["profile"] = profile_pipeline(pipe, PROFILE_BATCH, duration_s, log)
     return out
 
 
@@ -145,6 +154,74 @@ def benchmark_sizes(
     return results
 
 
+# Ops whose result size or value the host must read from the device before it can go on (on a GPU: a sync).
+# item(), bool(t), int(t) and float(t) all go through _local_scalar_dense; boolean-mask indexing calls nonzero.
+PROFILE_BATCH = 16  # the batch size the issue's op and sync goals are stated at
+SYNC_OPS = ("aten::_local_scalar_dense", "aten::nonzero", "aten::masked_select", "aten::_unique2")
+
+
+class _TolistCalls(TorchFunctionMode):
+    """Counts Tensor.tolist(), a host read that dispatches no aten op on the CPU (the profiler cannot see it)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.count = 0
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
+        self.count += func is torch.Tensor.tolist
+        return func(*args, **(kwargs or {}))
+
+
+def _inside_aten(event: Any) -> bool:
+    """Whether a profiler event runs inside another aten op (a composite op's parts are not counted again)."""
+    return event.cpu_parent is not None and event.cpu_parent.name.startswith("aten::")
+
+
+def profile_pipeline(
+    pipe: Pipeline, batch_size: int = PROFILE_BATCH, duration_s: float = 9.8, log: Callable[[str], None] | None = print
+) -> dict[str, Any]:
+    """aten ops and host syncs per stage of one batch (after a warm-up), and per decoding step: the masked
+    stage over its steps, the residual stage over its layers. aten ops = the ops the code issues (an op called
+    inside another, such as a fused encoder layer's parts, is not counted again). Host syncs = SYNC_OPS events + tolist() calls;
+    a copy to the host (.cpu()) is not seen on a CPU, so outside the decoding stages they are a lower bound."""
+    requests = _requests(batch_size, duration_s)
+    pipe.generate(requests)  # warm-up
+    stages: dict[str, dict[str, int]] = {}
+
+    def profiled(name: str, stage: Callable[[Any], None]) -> Callable[[Any], None]:
+        def run_stage(batch: Any) -> None:
+            with profile(activities=[ProfilerActivity.CPU]) as prof, _TolistCalls() as tolist:
+                stage(batch)
+            events = prof.events()
+            issued = [e for e in events if e.name.startswith("aten::") and not _inside_aten(e)]
+            syncs = sum(e.name in SYNC_OPS for e in events) + tolist.count
+            stages[name] = {"aten_ops": len(issued), "host_syncs": syncs}
+
+        return run_stage
+
+    for name in STAGES:
+        setattr(pipe, f"_{name}_stage", profiled(name, getattr(pipe, f"_{name}_stage")))
+    try:
+        failed = [r for r in pipe.generate(requests) if not isinstance(r, GenerationResult)]
+    finally:
+        for name in STAGES:
+            delattr(pipe, f"_{name}_stage")  # back to the class method
+    if failed:
+        raise RuntimeError(f"profiled request failed: {failed[0]!r}")
+    steps = {"mask": pipe.sampling.steps, "residual": pipe.bundle.residual.num_quantizers - 1}
+    per_step = {name: {k: v / steps[name] for k, v in stages[name].items()} for name in steps}
+    out = {"batch": batch_size, "stages": stages, "steps": steps, "per_step": per_step}
+    say = log or (lambda _line: None)
+    say(f"profile of one batch of {batch_size} ({pipe.model_id} on {pipe.device}): aten ops / host syncs")
+    for name in STAGES:
+        say(f"  {name:>9}: {stages[name]['aten_ops']:6d} ops {stages[name]['host_syncs']:4d} syncs")
+    say(f"  {'total':>9}: {sum(s['aten_ops'] for s in stages.values()):6d} ops "
+        f"{sum(s['host_syncs'] for s in stages.values()):4d} syncs")  # fmt: skip
+    for name, row in per_step.items():
+        say(f"  per {name} step ({steps[name]} steps): {row['aten_ops']:8.1f} ops {row['host_syncs']:5.1f} syncs")
+    return out
+
+
 # ---- command line (wired into omniskel/cli.py as `bench pipeline`) ----
 
 
@@ -156,10 +233,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    parser.add_argument(
+        "--profile",
+        action="store_true",
+        help=f"also count aten ops and host syncs per stage and per decoding step (torch.profiler), at batch {PROFILE_BATCH}",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
-    options = {"duration_s": args.duration, "repeats": args.repeats, "threads": args.threads}
+    options = {"duration_s": args.duration, "repeats": args.repeats, "threads": args.threads, "profile": args.profile}
     if args.bundle:
         report: dict[str, Any] = {args.bundle: run_pipeline_benchmark(args.bundle, args.batch_sizes, **options)}
     else:

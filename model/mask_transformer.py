@@ -57,9 +57,11 @@ class MaskTransformer(nn.Module):
         scale: torch.Tensor,
         words: torch.Tensor | None = None,
         words_valid: torch.Tensor | None = None,
+        conditional_only: bool | None = None,
     ) -> torch.Tensor:
         """Classifier-free guidance with per-sample scales s (B,), conditional and unconditional rows in one
-        batched forward (`classifier_free_guidance`); unconditional rows see no words. Returns (B, N, K)."""
+        batched forward (`classifier_free_guidance`, which takes conditional_only); unconditional rows see no
+        words. Returns (B, N, K)."""
         B = ids.shape[0]
 
         def forward(conditions: torch.Tensor) -> torch.Tensor:
@@ -68,7 +70,7 @@ class MaskTransformer(nn.Module):
             shown_words = None if words is None else words.repeat(k, 1, 1)
             return self(ids.repeat(k, 1), conditions, valid.repeat(k, 1), shown_words, shown)
 
-        return classifier_free_guidance(forward, text, scale)
+        return classifier_free_guidance(forward, text, scale, conditional_only)
 
     def corrupt(
         self, ids: torch.Tensor, lengths: torch.Tensor, generator: torch.Generator | None = None

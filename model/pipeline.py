@@ -224,20 +224,59 @@ def configure_threads(threads: int | None = None) -> int:
 def sample_tokens(
     logits: torch.Tensor, temperature: torch.Tensor, keep: torch.Tensor, uniform: torch.Tensor
 ) -> torch.Tensor:
-    """Top-k sampling of (M, K) logits by Gumbel-max over the k best codes: row m keeps its keep[m] most
-    likely codes and divides them by temperature[m]. uniform: (M, ≥ max keep) U(0, 1) noise, column r for
-    the r-th best code (only the first keep[m] columns of row m are used). Returns (M,) codes."""
-    kmax = int(keep.max())
-    values, codes = logits.topk(kmax, dim=-1)  # (M, kmax), best first
-    gumbel = -torch.log(-torch.log(uniform[:, :kmax].clamp(1e-20, 1.0 - 1e-7)))
-    score = (values / temperature[:, None] + gumbel).masked_fill(
-        torch.arange(kmax, device=logits.device)[None] >= keep[:, None], -torch.inf
+    """Top-k sampling of (..., K) logits by Gumbel-max over the k best codes, any leading shape: each row keeps
+    its `keep` most likely codes and divides them by its `temperature` (both broadcast to the leading shape).
+    uniform: (..., k) U(0, 1) noise with k ≥ every keep, column r for the r-th best code (only the first keep
+    columns of a row are used). Returns (...) codes. Fixed shapes, no host read: it can run inside a graph."""
+    values, codes = logits.topk(uniform.shape[-1], dim=-1)  # (..., k), best first
+    gumbel = -torch.log(-torch.log(uniform.clamp(1e-20, 1.0 - 1e-7)))
+    score = (values / temperature[..., None] + gumbel).masked_fill(
+        torch.arange(uniform.shape[-1], device=logits.device) >= keep[..., None], -torch.inf
     )
-    return codes.gather(-1, score.argmax(-1, keepdim=True))[:, 0]
+    return codes.gather(-1, score.argmax(-1, keepdim=True))[..., 0]
+
+
+def batch_bucket(rows: int) -> int:
+    """Rows a batch of `rows` requests is padded to with static shapes: the next power of two up to 64, then
+    the next multiple of 64, so a service sees a handful of step shapes."""
+    return 1 << (rows - 1).bit_length() if rows <= 64 else 64 * math.ceil(rows / 64)
+
+
+def sampling_noise(
+    generators: Sequence[torch.Generator], counts: list[list[int]], keep: list[int], height: int, width: int
+) -> torch.Tensor:
+    """U(0, 1) noise for S sampling rounds of B requests, (B, S, height, width), 0.5 where unused.
+
+    counts: B lists of S host ints: request i samples counts[i][s] codes in round s, one noise row of keep[i]
+    columns each, at [i, s, :counts[i][s], :keep[i]]. Request i draws all of its rounds in one call of its own
+    generator: a CPU generator fills U(0, 1) one number after the other, so these are the very numbers of one
+    (counts[i][s], keep[i]) draw per round, and a request's noise never depends on the rest of the batch."""
+    totals = [sum(c) * k for c, k in zip(counts, keep)]
+    flat = torch.cat([*(torch.rand(n, generator=g) for n, g in zip(totals, generators)), torch.full((1,), 0.5)])
+    # flat index of row j, column r of round s of request i: its draws' start + its rounds before s + j·keep + r
+    n = torch.tensor(counts)  # (B, S)
+    k = torch.tensor(keep)[:, None, None, None]  # (B, 1, 1, 1)
+    sizes = n * k[:, :, 0, 0]  # (B, S) numbers drawn per round
+    start = torch.tensor(totals).cumsum(0) - torch.tensor(totals)  # (B,)
+    before = sizes.cumsum(1) - sizes  # (B, S)
+    j = torch.arange(height)[:, None]
+    r = torch.arange(width)[None]
+    index = (start[:, None] + before)[..., None, None] + j * k + r  # (B, S, height, width)
+    used = (j < n[..., None, None]) & (r < k)
+    return flat[torch.where(used, index, flat.numel() - 1)]
+
+
+def mask_schedule(steps: list[int], tokens: list[int]) -> torch.Tensor:
+    """(B, max steps) host counts of the tokens row i re-masks at step t of its S_i: round(cos(πt/(2(S_i−1)))
+    · n_i), at least 1, and 0 once its steps are done (MoMask's schedule)."""
+    progress = torch.tensor([[t / (s - 1) if s > 1 else 0.0 for t in range(max(steps))] for s in steps])
+    n_mask = (cosine_schedule(progress) * torch.tensor(tokens, dtype=torch.float32)[:, None]).round().clamp(min=1)
+    return torch.where(torch.arange(max(steps)) < torch.tensor(steps)[:, None], n_mask, 0.0).long()
 
 
 class _Batch:
-    """State of the requests still running, one row each. `select` drops cancelled rows."""
+    """State of the requests still running, one row each. `select` drops cancelled rows. Everything the
+    decoding schedule needs (steps, token counts, top-k, whether guidance is used) is kept on the host."""
 
     def __init__(self, rows: list[int], requests: list[GenerationRequest], num_codes: int, device: torch.device):
         self.rows = rows  # index of each row's request in the caller's list
@@ -246,10 +285,10 @@ class _Batch:
         self.durations = [r.duration_s for r in requests]
         opts = [r.sampling for r in requests]
         self.steps = [o.steps for o in opts]
-        self.guidance_mask = torch.tensor([o.guidance_mask for o in opts], device=device)
-        self.guidance_res = torch.tensor([o.guidance_res for o in opts], device=device)
-        self.temperature = torch.tensor([o.temperature for o in opts], device=device)
-        self.keep = torch.tensor([max(1, math.ceil((1.0 - o.top_k) * num_codes)) for o in opts], device=device)
+        self.guidance_mask = [o.guidance_mask for o in opts]
+        self.guidance_res = [o.guidance_res for o in opts]
+        self.temperature = [o.temperature for o in opts]
+        self.keep = [max(1, math.ceil((1.0 - o.top_k) * num_codes)) for o in opts]  # codes top-k keeps
         lengths = torch.stack([torch.as_tensor(r.skeleton.bone_lengths, dtype=torch.float32) for r in requests])
         self.bone_lengths = lengths.to(device)  # (B, 22)
         self.skeletons = skeleton_features(lengths).to(device)  # (B, 22, 11)
@@ -274,25 +313,27 @@ class _Batch:
             elif isinstance(value, torch.Tensor) and value.numel() and value.shape[0] == n:
                 setattr(self, name, value[index.to(value.device)])
 
-    def valid(self, device: torch.device) -> torch.Tensor:
-        """(B, N) True at each row's real token positions, N = the longest row."""
-        n = torch.tensor(self.tokens, device=device)
-        return torch.arange(int(n.max()), device=device)[None] < n[:, None]
 
-    def sample(self, logits: torch.Tensor, where: torch.Tensor) -> torch.Tensor:
-        """Codes (M,) sampled at the True positions of `where` (B, N) from logits (B, N, K), in row-major
-        order, each with its request's temperature and top-k. Request i draws a (count_i, keep_i) noise
-        block from its own generator: shapes of its own, so its draws never depend on the rest of the batch."""
-        counts = where.sum(1).tolist()
-        keep = self.keep.tolist()
-        noise = torch.full((sum(counts), max(keep)), 0.5)
-        row = 0
-        for g, c, k in zip(self.generators, counts, keep):
-            if c:
-                noise[row : row + c, :k] = torch.rand(c, k, generator=g)
-                row += c
-        owner = where.nonzero()[:, 0]  # (M,) batch row of each sampled position
-        return sample_tokens(logits[where], self.temperature[owner], self.keep[owner], noise.to(logits.device))
+@dataclass
+class _Decoding:
+    """The token stages' inputs, padded to `rows` × `length` (the batch and its longest clip, or with static
+    shapes a batch bucket × max_tokens). Padding rows have no tokens, guidance 1, top-1 and no schedule."""
+
+    rows: int
+    length: int
+    tokens: list[int]  # (rows,) real tokens per row, 0 on padding rows
+    valid: torch.Tensor  # (rows, length) bool, True at real token positions
+    text: torch.Tensor  # (rows, D), zeros on padding rows
+    words: torch.Tensor | None  # (rows, L, D) and (rows, L), word_attention models only
+    words_valid: torch.Tensor | None
+    temperature: torch.Tensor  # (rows, 1)
+    keep: torch.Tensor  # (rows, 1) long
+    width: int  # noise columns per sampled code: the batch's largest keep
+
+
+def _pad_rows(x: torch.Tensor, rows: int, fill: float | bool = 0) -> torch.Tensor:
+    """x with rows of `fill` appended along dim 0 up to `rows`."""
+    return torch.cat((x, x.new_full((rows - x.shape[0], *x.shape[1:]), fill))) if rows > x.shape[0] else x
 
 
 class Pipeline:
@@ -303,8 +344,18 @@ class Pipeline:
     foot_pinning (on by default) then holds each planted foot still with leg IK (`foot_contact.pin_feet`)."""
 
     def __init__(self, bundle: Bundle, device: str | torch.device | None = None, threads: int | None = None,
-                 foot_pinning: bool = True, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT):  # fmt: skip
+                 foot_pinning: bool = True, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT,
+                 static_shapes: bool = False, compile_steps: bool = False):  # fmt: skip
         self.device = pick_device(device)
+        # static_shapes: the token stages run on batch_bucket(B) rows × max_tokens, so every decoding step of
+        # a bucket has one shape. compile_steps (CUDA only, needs static_shapes): each step is torch.compile'd
+        # with CUDA graphs ("reduce-overhead"); on another device the steps run as they are.
+        if compile_steps and not static_shapes:
+            raise ValueError("compile_steps needs static_shapes (a captured step has one shape)")
+        self.static_shapes = static_shapes
+        if compile_steps and self.device.type == "cuda":
+            self._mask_step = torch.compile(self._mask_step, mode="reduce-overhead", fullgraph=True)
+            self._residual_step = torch.compile(self._residual_step, mode="reduce-overhead", fullgraph=True)
         self.foot_pinning = foot_pinning
         self.rotation_weight = rotation_weight
         self.threads = configure_threads(threads) if self.device.type == "cpu" else torch.get_num_threads()
@@ -321,9 +372,11 @@ class Pipeline:
 
     @classmethod
     def from_bundle(cls, path: str | Path, device: str | None = None, threads: int | None = None,
-                    foot_pinning: bool = True, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT) -> Pipeline:  # fmt: skip
+                    foot_pinning: bool = True, rotation_weight: float | torch.Tensor = SERVED_ROTATION_WEIGHT,
+                    static_shapes: bool = False, compile_steps: bool = False) -> Pipeline:  # fmt: skip
         return cls(load_bundle(path, device=pick_device(device)), device=device, threads=threads,
-                   foot_pinning=foot_pinning, rotation_weight=rotation_weight)  # fmt: skip
+                   foot_pinning=foot_pinning, rotation_weight=rotation_weight, static_shapes=static_shapes,
+                   compile_steps=compile_steps)  # fmt: skip
 
     def generate(
         self,
@@ -421,49 +474,110 @@ class Pipeline:
     def _autocast(self) -> torch.autocast:
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.autocast)
 
+    def _decoding(self, batch: _Batch) -> _Decoding:
+        """The token stages' padded inputs (see _Decoding), built once per stage from the host copies."""
+        rows, length = len(batch), max(batch.tokens)
+        if self.static_shapes:
+            rows, length = batch_bucket(rows), self.bundle.mask.config.max_tokens
+        extra = rows - len(batch)
+
+        def per_row(values: list[Any], fill: Any) -> torch.Tensor:
+            return torch.tensor(values + [fill] * extra, device=self.device)
+
+        tokens = batch.tokens + [0] * extra
+        words = None if batch.words is None else _pad_rows(batch.words, rows)
+        words_valid = None if batch.words_valid is None else _pad_rows(batch.words_valid, rows, False)
+        return _Decoding(
+            rows=rows,
+            length=length,
+            tokens=tokens,
+            valid=torch.arange(length, device=self.device) < per_row(batch.tokens, 0)[:, None],
+            text=_pad_rows(batch.text, rows),
+            words=words,
+            words_valid=words_valid,
+            temperature=per_row(batch.temperature, 1.0)[:, None],
+            keep=per_row(batch.keep, 1)[:, None],
+            width=max(batch.keep),
+        )
+
     def _mask_stage(self, batch: _Batch) -> None:
         """Iterative masked decoding of layer 0 (MoMask's `generate`): at step t of S a row re-masks its
         round(cos(πt/(2(S−1))) · n) least confident tokens (at least 1) and re-samples them; a token not
-        re-masked in a step is kept for good. Rows with fewer steps than the batch maximum sit out the rest."""
-        model, dev = self.bundle.mask, self.device
-        valid = batch.valid(dev)
-        B, N = valid.shape
-        n = torch.tensor(batch.tokens, dtype=torch.float32)
-        ids = torch.full((B, N), model.mask_id, device=dev).masked_fill(~valid, model.pad_id)
-        scores = torch.zeros(B, N, device=dev).masked_fill(~valid, 1e5)  # low score = re-mask first
+        re-masked in a step is kept for good. Rows with fewer steps than the batch maximum sit out the rest.
+        The schedule and all noise are made on the host before the first step, so no step reads the device."""
+        model, dev, dec = self.bundle.mask, self.device, self._decoding(batch)
+        n_mask = mask_schedule(batch.steps, batch.tokens)  # (B, S) host
+        noise = sampling_noise(batch.generators, n_mask.tolist(), batch.keep, dec.length, dec.width)
+        noise = _pad_rows(noise, dec.rows, 0.5).to(dev)  # (R, S, N, W)
+        n_mask = _pad_rows(n_mask, dec.rows).to(dev)  # (R, S)
+        guidance = torch.tensor(batch.guidance_mask + [1.0] * (dec.rows - len(batch)), device=dev)
+        conditional_only = all(s == 1 for s in batch.guidance_mask)
+        ids = torch.full((dec.rows, dec.length), model.mask_id, device=dev).masked_fill(~dec.valid, model.pad_id)
+        scores = torch.zeros(dec.rows, dec.length, device=dev).masked_fill(~dec.valid, 1e5)  # low: re-mask first
         for t in range(max(batch.steps)):
-            progress = torch.tensor([t / (s - 1) if s > 1 else 0.0 for s in batch.steps])
-            n_mask = (cosine_schedule(progress) * n).round().clamp(min=1)
-            n_mask = torch.where(torch.tensor(batch.steps) > t, n_mask, 0.0).to(dev)
-            rank = scores.argsort(dim=1, stable=True).argsort(dim=1)
-            is_mask = rank < n_mask[:, None]  # (B, N); never a padded position (score 1e5, ranked last)
-            ids = ids.masked_fill(is_mask, model.mask_id)
-            with self._autocast():
-                logits = model.guided_logits(ids, batch.text, valid, batch.guidance_mask, batch.words,
-                                             batch.words_valid).float()  # fmt: skip
-            pred = batch.sample(logits, is_mask)  # (M,) only the masked positions are sampled
-            ids[is_mask] = pred
-            picked = logits[is_mask]  # (M, K)
-            confidence = (picked.gather(-1, pred[:, None])[:, 0] - picked.logsumexp(-1)).exp()  # softmax prob
-            scores = torch.full_like(scores, 1e5)
-            scores[is_mask] = confidence
-        batch.ids = ids[..., None]  # (B, N, 1)
+            ids, scores = self._mask_step(ids, scores, n_mask[:, t], noise[:, t], dec, guidance, conditional_only)
+        batch.ids = ids[: len(batch), : max(batch.tokens), None]  # (B, N, 1)
+
+    def _mask_step(
+        self,
+        ids: torch.Tensor,
+        scores: torch.Tensor,
+        n_mask: torch.Tensor,
+        noise: torch.Tensor,
+        dec: _Decoding,
+        guidance: torch.Tensor,
+        conditional_only: bool,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One masked-decoding step on fixed shapes: ids, scores (R, N); n_mask (R,); noise (R, N, W), row j for
+        a row's j-th masked position. Row i re-masks its n_mask[i] lowest-scored tokens and samples them
+        densely (every position is sampled, the masked ones kept). Returns the new ids and scores."""
+        model = self.bundle.mask
+        rank = scores.argsort(dim=1, stable=True).argsort(dim=1)
+        is_mask = rank < n_mask[:, None]  # (R, N); never a padded position (score 1e5, ranked last)
+        ids = ids.masked_fill(is_mask, model.mask_id)
+        with self._autocast():
+            logits = model.guided_logits(
+                ids, dec.text, dec.valid, guidance, dec.words, dec.words_valid, conditional_only
+            ).float()  # (R, N, K) fmt: skip
+        order = (is_mask.cumsum(1) - 1).clamp(min=0)  # (R, N) index of a masked position among its row's
+        uniform = noise.gather(1, order[..., None].expand(-1, -1, noise.shape[-1]))  # (R, N, W)
+        pred = sample_tokens(logits, dec.temperature, dec.keep, uniform)  # (R, N)
+        confidence = (logits.gather(-1, pred[..., None])[..., 0] - logits.logsumexp(-1)).exp()  # softmax prob
+        return torch.where(is_mask, pred, ids), torch.where(is_mask, confidence, 1e5)
 
     def _residual_stage(self, batch: _Batch) -> None:
         """Layers 1..Q−1, one CFG pass each, conditioned on the sum of the layers below."""
-        model, dev = self.bundle.residual, self.device
-        valid = batch.valid(dev)
-        B, N = valid.shape
-        ids = torch.full((B, N, model.num_quantizers), model.pad_id, device=dev)
-        ids[..., 0] = batch.ids[..., 0].masked_fill(~valid, model.pad_id)
+        model, dev, dec = self.bundle.residual, self.device, self._decoding(batch)
+        layers = model.num_quantizers - 1
+        noise = sampling_noise(batch.generators, [[n] * layers for n in batch.tokens], batch.keep, dec.length,
+                               dec.width)  # fmt: skip
+        noise = _pad_rows(noise, dec.rows, 0.5).to(dev)  # (R, Q−1, N, W), row j for token j
+        guidance = torch.tensor(batch.guidance_res + [1.0] * (dec.rows - len(batch)), device=dev)
+        conditional_only = all(s == 1 for s in batch.guidance_res)
+        first = torch.full((dec.rows, dec.length), model.pad_id, device=dev)
+        first[: len(batch), : batch.ids.shape[1]] = batch.ids[..., 0]
+        ids = torch.full((dec.rows, dec.length, model.num_quantizers), model.pad_id, device=dev)
+        ids[..., 0] = first.masked_fill(~dec.valid, model.pad_id)
         for j in range(1, model.num_quantizers):
-            layer = torch.full((B,), j, device=dev)
-            with self._autocast():
-                logits = model.guided_logits(ids, layer, batch.text, valid, batch.guidance_res).float()
-            layer_ids = torch.full((B, N), model.pad_id, device=dev)
-            layer_ids[valid] = batch.sample(logits, valid)
-            ids[..., j] = layer_ids
-        batch.ids = ids
+            ids[..., j] = self._residual_step(ids, j, noise[:, j - 1], dec, guidance, conditional_only)
+        batch.ids = ids[: len(batch), : max(batch.tokens)]  # (B, N, Q)
+
+    def _residual_step(
+        self,
+        ids: torch.Tensor,
+        j: int,
+        noise: torch.Tensor,
+        dec: _Decoding,
+        guidance: torch.Tensor,
+        conditional_only: bool,
+    ) -> torch.Tensor:
+        """Codes (R, N) of layer j from the layers below in ids (R, N, Q), sampled at every position (noise
+        (R, N, W), row n for token n); [PAD] where a row has no token."""
+        model = self.bundle.residual
+        layer = torch.full((dec.rows,), j, device=ids.device)
+        with self._autocast():
+            logits = model.guided_logits(ids, layer, dec.text, dec.valid, guidance, conditional_only).float()
+        return torch.where(dec.valid, sample_tokens(logits, dec.temperature, dec.keep, noise), model.pad_id)
 
     def _decode_stage(self, batch: _Batch) -> None:
         """SR-VAE decoder on each row's own skeleton, one call per token count (no padding in time), then

@@ -54,7 +54,13 @@ class ResidualTransformer(nn.Module):
         return torch.einsum("bnd,bkd->bnk", h, self.heads()[layer - 1])
 
     def guided_logits(
-        self, ids: torch.Tensor, layer: torch.Tensor, text: torch.Tensor, valid: torch.Tensor, scale: torch.Tensor
+        self,
+        ids: torch.Tensor,
+        layer: torch.Tensor,
+        text: torch.Tensor,
+        valid: torch.Tensor,
+        scale: torch.Tensor,
+        conditional_only: bool | None = None,
     ) -> torch.Tensor:
         """Classifier-free guidance with per-sample scales s (B,), as the masked transformer's."""
         B = ids.shape[0]
@@ -63,7 +69,7 @@ class ResidualTransformer(nn.Module):
             k = conditions.shape[0] // B
             return self(ids.repeat(k, 1, 1), layer.repeat(k), conditions, valid.repeat(k, 1))
 
-        return classifier_free_guidance(forward, text, scale)
+        return classifier_free_guidance(forward, text, scale, conditional_only)
 
     def sample_layer(self, batch: int, device: torch.device, generator: torch.Generator | None = None) -> torch.Tensor:
         """Training layer per sample: round((1 − cos(πu/2))·(Q − 2)) + 1, u ~ U(0, 1), biased to low layers."""

@@ -46,14 +46,21 @@ class TokenTransformerConfig:
 
 
 def classifier_free_guidance(
-    forward: Callable[[torch.Tensor], torch.Tensor], text: torch.Tensor, scale: torch.Tensor
+    forward: Callable[[torch.Tensor], torch.Tensor],
+    text: torch.Tensor,
+    scale: torch.Tensor,
+    conditional_only: bool | None = None,
 ) -> torch.Tensor:
     """u + s·(c − u) with per-sample scales s (B,). forward(conditions) runs the network on its inputs
     stacked as many times as `conditions` (k·B, text_dim) asks and returns (k·B, N, K) logits. Rows with
-    s = 1 get c itself, and a batch where every s is 1 skips the unconditional pass (half the work)."""
+    s = 1 get c itself, and a batch where every s is 1 skips the unconditional pass (half the work).
+    conditional_only: whether every s is 1, if the caller knows it on the host (None: read from `scale`, a
+    host sync on a GPU)."""
     B = text.shape[0]
     scale = scale.to(text)
-    if bool((scale == 1).all()):
+    if conditional_only is None:
+        conditional_only = bool((scale == 1).all())
+    if conditional_only:
         return forward(text)
     logits = forward(torch.cat((text, torch.zeros_like(text))))  # conditional rows, then unconditional
     cond, uncond = logits[:B], logits[B:]
