@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from torch.overrides import TorchFunctionMode
 from torch.profiler import ProfilerActivity, profile
 
 from .bundle import make_random_bundle
@@ -160,16 +159,21 @@ PROFILE_BATCH = 16  # the batch size the issue's op and sync goals are stated at
 SYNC_OPS = ("aten::_local_scalar_dense", "aten::nonzero", "aten::masked_select", "aten::_unique2")
 
 
-class _TolistCalls(TorchFunctionMode):
-    """Counts Tensor.tolist(), a host read that dispatches no aten op on the CPU (the profiler cannot see it)."""
+@contextmanager
+def _counting_tolist(count: list[int]) -> Iterator[None]:
+    """Count Tensor.tolist() calls in count[0]: a host read that dispatches no aten op on the CPU, so the profiler
+    cannot see it. (Patched on the class: a TorchFunctionMode would turn off the encoder layers' fused path.)"""
+    tolist = torch.Tensor.tolist
 
-    def __init__(self) -> None:
-        super().__init__()
-        self.count = 0
+    def counted(self: torch.Tensor) -> Any:
+        count[0] += 1
+        return tolist(self)
 
-    def __torch_function__(self, func, types, args=(), kwargs=None):  # type: ignore[no-untyped-def]
-        self.count += func is torch.Tensor.tolist
-        return func(*args, **(kwargs or {}))
+    torch.Tensor.tolist = counted  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        torch.Tensor.tolist = tolist  # type: ignore[method-assign]
 
 
 def _inside_aten(event: Any) -> bool:
@@ -190,11 +194,12 @@ def profile_pipeline(
 
     def profiled(name: str, stage: Callable[[Any], None]) -> Callable[[Any], None]:
         def run_stage(batch: Any) -> None:
-            with profile(activities=[ProfilerActivity.CPU]) as prof, _TolistCalls() as tolist:
+            tolist = [0]
+            with profile(activities=[ProfilerActivity.CPU]) as prof, _counting_tolist(tolist):
                 stage(batch)
             events = prof.events()
             issued = [e for e in events if e.name.startswith("aten::") and not _inside_aten(e)]
-            syncs = sum(e.name in SYNC_OPS for e in events) + tolist.count
+            syncs = sum(e.name in SYNC_OPS for e in events) + tolist[0]
             stages[name] = {"aten_ops": len(issued), "host_syncs": syncs}
 
         return run_stage

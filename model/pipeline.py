@@ -20,6 +20,7 @@ This module's request/result types are the contract the CLI and the service buil
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import random
@@ -227,13 +228,23 @@ def sample_tokens(
     """Top-k sampling of (..., K) logits by Gumbel-max over the k best codes, any leading shape: each row keeps
     its `keep` most likely codes and divides them by its `temperature` (both broadcast to the leading shape).
     uniform: (..., k) U(0, 1) noise with k ≥ every keep, column r for the r-th best code (only the first keep
-    columns of a row are used). Returns (...) codes. Fixed shapes, no host read: it can run inside a graph."""
-    values, codes = logits.topk(uniform.shape[-1], dim=-1)  # (..., k), best first
-    gumbel = -torch.log(-torch.log(uniform.clamp(1e-20, 1.0 - 1e-7)))
-    score = (values / temperature[..., None] + gumbel).masked_fill(
-        torch.arange(uniform.shape[-1], device=logits.device) >= keep[..., None], -torch.inf
-    )
-    return codes.gather(-1, score.argmax(-1, keepdim=True))[..., 0]
+    columns of a row are used). Returns (...) codes."""
+    filtered = torch.arange(uniform.shape[-1], device=uniform.device) >= keep[..., None]
+    return sample_with_noise(logits, temperature[..., None], gumbel(uniform).masked_fill(filtered, -torch.inf))
+
+
+def gumbel(uniform: torch.Tensor) -> torch.Tensor:
+    """Gumbel(0, 1) noise −log(−log u) from U(0, 1) noise."""
+    return -torch.log(-torch.log(uniform.clamp(1e-20, 1.0 - 1e-7)))
+
+
+def sample_with_noise(logits: torch.Tensor, temperature: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+    """Gumbel-max over the k best codes of (..., K) logits, each row divided by its temperature (broadcast to
+    (..., 1)): noise (..., k)
+    is Gumbel noise, column r for the r-th best code, −inf for a code top-k filters out. Fixed shapes and no
+    host read, so it can run inside a captured graph."""
+    values, codes = logits.topk(noise.shape[-1], dim=-1)  # (..., k), best first
+    return codes.gather(-1, (values / temperature + noise).argmax(-1, keepdim=True))[..., 0]
 
 
 def batch_bucket(rows: int) -> int:
@@ -245,25 +256,23 @@ def batch_bucket(rows: int) -> int:
 def sampling_noise(
     generators: Sequence[torch.Generator], counts: list[list[int]], keep: list[int], height: int, width: int
 ) -> torch.Tensor:
-    """U(0, 1) noise for S sampling rounds of B requests, (B, S, height, width), 0.5 where unused.
+    """Gumbel noise for S sampling rounds of B requests, (B, S, height, width), −inf where unused.
 
     counts: B lists of S host ints: request i samples counts[i][s] codes in round s, one noise row of keep[i]
     columns each, at [i, s, :counts[i][s], :keep[i]]. Request i draws all of its rounds in one call of its own
     generator: a CPU generator fills U(0, 1) one number after the other, so these are the very numbers of one
     (counts[i][s], keep[i]) draw per round, and a request's noise never depends on the rest of the batch."""
-    totals = [sum(c) * k for c, k in zip(counts, keep)]
-    flat = torch.cat([*(torch.rand(n, generator=g) for n, g in zip(totals, generators)), torch.full((1,), 0.5)])
-    # flat index of row j, column r of round s of request i: its draws' start + its rounds before s + j·keep + r
-    n = torch.tensor(counts)  # (B, S)
-    k = torch.tensor(keep)[:, None, None, None]  # (B, 1, 1, 1)
-    sizes = n * k[:, :, 0, 0]  # (B, S) numbers drawn per round
-    start = torch.tensor(totals).cumsum(0) - torch.tensor(totals)  # (B,)
-    before = sizes.cumsum(1) - sizes  # (B, S)
-    j = torch.arange(height)[:, None]
-    r = torch.arange(width)[None]
-    index = (start[:, None] + before)[..., None, None] + j * k + r  # (B, S, height, width)
-    used = (j < n[..., None, None]) & (r < k)
-    return flat[torch.where(used, index, flat.numel() - 1)]
+    B, S = len(counts), len(counts[0])
+    offsets, total = [], 0  # where each round's numbers start in the concatenated draws
+    for c, k in zip(counts, keep):
+        offsets.append(list(itertools.accumulate((n * k for n in c[:-1]), initial=total)))
+        total += sum(c) * k
+    draws = [torch.rand(sum(c) * k, generator=g) for c, k, g in zip(counts, keep, generators)]
+    flat = torch.cat((gumbel(torch.cat(draws)), torch.full((1,), -torch.inf)))  # flat[total]: the unused slots
+    n, start, k = torch.tensor([counts, offsets, [[k] * S for k in keep]]).view(3, B, S, 1, 1)
+    j = torch.arange(height).view(height, 1)  # noise row
+    r = torch.arange(width)  # column
+    return flat[torch.where((j < n) & (r < k), start + j * k + r, total)]  # (B, S, height, width)
 
 
 def mask_schedule(steps: list[int], tokens: list[int]) -> torch.Tensor:
@@ -317,17 +326,15 @@ class _Batch:
 @dataclass
 class _Decoding:
     """The token stages' inputs, padded to `rows` × `length` (the batch and its longest clip, or with static
-    shapes a batch bucket × max_tokens). Padding rows have no tokens, guidance 1, top-1 and no schedule."""
+    shapes a batch bucket × max_tokens). Padding rows have no tokens, guidance 1 and no noise."""
 
     rows: int
     length: int
-    tokens: list[int]  # (rows,) real tokens per row, 0 on padding rows
     valid: torch.Tensor  # (rows, length) bool, True at real token positions
     text: torch.Tensor  # (rows, D), zeros on padding rows
     words: torch.Tensor | None  # (rows, L, D) and (rows, L), word_attention models only
     words_valid: torch.Tensor | None
-    temperature: torch.Tensor  # (rows, 1)
-    keep: torch.Tensor  # (rows, 1) long
+    temperature: torch.Tensor  # (rows, 1, 1)
     width: int  # noise columns per sampled code: the batch's largest keep
 
 
@@ -484,19 +491,16 @@ class Pipeline:
         def per_row(values: list[Any], fill: Any) -> torch.Tensor:
             return torch.tensor(values + [fill] * extra, device=self.device)
 
-        tokens = batch.tokens + [0] * extra
         words = None if batch.words is None else _pad_rows(batch.words, rows)
         words_valid = None if batch.words_valid is None else _pad_rows(batch.words_valid, rows, False)
         return _Decoding(
             rows=rows,
             length=length,
-            tokens=tokens,
             valid=torch.arange(length, device=self.device) < per_row(batch.tokens, 0)[:, None],
             text=_pad_rows(batch.text, rows),
             words=words,
             words_valid=words_valid,
-            temperature=per_row(batch.temperature, 1.0)[:, None],
-            keep=per_row(batch.keep, 1)[:, None],
+            temperature=per_row(batch.temperature, 1.0).view(rows, 1, 1),
             width=max(batch.keep),
         )
 
@@ -508,14 +512,14 @@ class Pipeline:
         model, dev, dec = self.bundle.mask, self.device, self._decoding(batch)
         n_mask = mask_schedule(batch.steps, batch.tokens)  # (B, S) host
         noise = sampling_noise(batch.generators, n_mask.tolist(), batch.keep, dec.length, dec.width)
-        noise = _pad_rows(noise, dec.rows, 0.5).to(dev)  # (R, S, N, W)
+        noise = _pad_rows(noise, dec.rows, -torch.inf).to(dev)  # (R, S, N, W)
         n_mask = _pad_rows(n_mask, dec.rows).to(dev)  # (R, S)
         guidance = torch.tensor(batch.guidance_mask + [1.0] * (dec.rows - len(batch)), device=dev)
         conditional_only = all(s == 1 for s in batch.guidance_mask)
         ids = torch.full((dec.rows, dec.length), model.mask_id, device=dev).masked_fill(~dec.valid, model.pad_id)
         scores = torch.zeros(dec.rows, dec.length, device=dev).masked_fill(~dec.valid, 1e5)  # low: re-mask first
-        for t in range(max(batch.steps)):
-            ids, scores = self._mask_step(ids, scores, n_mask[:, t], noise[:, t], dec, guidance, conditional_only)
+        for n_mask_t, noise_t in zip(n_mask.unbind(1), noise.unbind(1)):  # the steps
+            ids, scores = self._mask_step(ids, scores, n_mask_t, noise_t, dec, guidance, conditional_only)
         batch.ids = ids[: len(batch), : max(batch.tokens), None]  # (B, N, 1)
 
     def _mask_step(
@@ -538,10 +542,10 @@ class Pipeline:
         with self._autocast():
             logits = model.guided_logits(
                 ids, dec.text, dec.valid, guidance, dec.words, dec.words_valid, conditional_only
-            ).float()  # (R, N, K) fmt: skip
+            )  # (R, N, K)
+        logits = logits.float() if self.autocast else logits  # bfloat16 back to float32 for sampling
         order = (is_mask.cumsum(1) - 1).clamp(min=0)  # (R, N) index of a masked position among its row's
-        uniform = noise.gather(1, order[..., None].expand(-1, -1, noise.shape[-1]))  # (R, N, W)
-        pred = sample_tokens(logits, dec.temperature, dec.keep, uniform)  # (R, N)
+        pred = sample_with_noise(logits, dec.temperature, noise.gather(1, order[..., None].expand_as(noise)))
         confidence = (logits.gather(-1, pred[..., None])[..., 0] - logits.logsumexp(-1)).exp()  # softmax prob
         return torch.where(is_mask, pred, ids), torch.where(is_mask, confidence, 1e5)
 
@@ -551,15 +555,15 @@ class Pipeline:
         layers = model.num_quantizers - 1
         noise = sampling_noise(batch.generators, [[n] * layers for n in batch.tokens], batch.keep, dec.length,
                                dec.width)  # fmt: skip
-        noise = _pad_rows(noise, dec.rows, 0.5).to(dev)  # (R, Q−1, N, W), row j for token j
+        noise = _pad_rows(noise, dec.rows, -torch.inf).to(dev)  # (R, Q−1, N, W), row n for token n
         guidance = torch.tensor(batch.guidance_res + [1.0] * (dec.rows - len(batch)), device=dev)
         conditional_only = all(s == 1 for s in batch.guidance_res)
         first = torch.full((dec.rows, dec.length), model.pad_id, device=dev)
         first[: len(batch), : batch.ids.shape[1]] = batch.ids[..., 0]
         ids = torch.full((dec.rows, dec.length, model.num_quantizers), model.pad_id, device=dev)
         ids[..., 0] = first.masked_fill(~dec.valid, model.pad_id)
-        for j in range(1, model.num_quantizers):
-            ids[..., j] = self._residual_step(ids, j, noise[:, j - 1], dec, guidance, conditional_only)
+        for j, noise_j in enumerate(noise.unbind(1), start=1):  # layers 1..Q−1
+            ids[..., j] = self._residual_step(ids, j, noise_j, dec, guidance, conditional_only)
         batch.ids = ids[: len(batch), : max(batch.tokens)]  # (B, N, Q)
 
     def _residual_step(
@@ -576,8 +580,9 @@ class Pipeline:
         model = self.bundle.residual
         layer = torch.full((dec.rows,), j, device=ids.device)
         with self._autocast():
-            logits = model.guided_logits(ids, layer, dec.text, dec.valid, guidance, conditional_only).float()
-        return torch.where(dec.valid, sample_tokens(logits, dec.temperature, dec.keep, noise), model.pad_id)
+            logits = model.guided_logits(ids, layer, dec.text, dec.valid, guidance, conditional_only)
+        logits = logits.float() if self.autocast else logits
+        return torch.where(dec.valid, sample_with_noise(logits, dec.temperature, noise), model.pad_id)
 
     def _decode_stage(self, batch: _Batch) -> None:
         """SR-VAE decoder on each row's own skeleton, one call per token count (no padding in time), then

@@ -43,13 +43,13 @@ class ResidualTransformer(nn.Module):
         L = min(ids.shape[-1], self.num_quantizers - 1)
         offset = torch.arange(L, device=ids.device) * (self.num_tokens + 1)  # flatten the tables into one
         emb = F.embedding(ids[..., :L] + offset, self.embeds[:L].reshape(-1, self.config.d_model))  # (B,N,L,d)
-        below = torch.arange(L, device=ids.device)[None] < layer[:, None]  # (B, L)
-        return (emb * below[:, None, :, None].to(emb)).sum(dim=2)
+        below = torch.arange(L, device=ids.device) < layer.unsqueeze(1)  # (B, L)
+        return (emb * below.to(emb).view(-1, 1, L, 1)).sum(dim=2)
 
     def forward(self, ids: torch.Tensor, layer: torch.Tensor, text: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """Logits (B, N, K) of layer `layer` (B,) ∈ [1, Q−1] from the lower layers ids (B, N, ≥layer)."""
         x = self.embed_lower(ids, layer)
-        prefix = self.layer_token(layer)[:, None, :]  # (B, 1, d)
+        prefix = self.layer_token(layer).unsqueeze(1)  # (B, 1, d)
         h = self.backbone(x, text, valid, prefix=prefix)  # (B, N, d)
         return torch.einsum("bnd,bkd->bnk", h, self.heads()[layer - 1])
 

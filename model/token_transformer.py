@@ -51,21 +51,20 @@ def classifier_free_guidance(
     scale: torch.Tensor,
     conditional_only: bool | None = None,
 ) -> torch.Tensor:
-    """u + s·(c − u) with per-sample scales s (B,). forward(conditions) runs the network on its inputs
+    """u + s·(c − u) with per-sample scales s (B,) on the text's device. forward(conditions) runs the network on its inputs
     stacked as many times as `conditions` (k·B, text_dim) asks and returns (k·B, N, K) logits. Rows with
     s = 1 get c itself, and a batch where every s is 1 skips the unconditional pass (half the work).
     conditional_only: whether every s is 1, if the caller knows it on the host (None: read from `scale`, a
     host sync on a GPU)."""
     B = text.shape[0]
-    scale = scale.to(text)
     if conditional_only is None:
         conditional_only = bool((scale == 1).all())
     if conditional_only:
         return forward(text)
     logits = forward(torch.cat((text, torch.zeros_like(text))))  # conditional rows, then unconditional
     cond, uncond = logits[:B], logits[B:]
-    guided = uncond + scale[:, None, None] * (cond - uncond)
-    return torch.where((scale == 1)[:, None, None], cond, guided)
+    s = scale.view(B, 1, 1)
+    return torch.where(s == 1, cond, uncond + s * (cond - uncond))
 
 
 def sinusoidal_positions(length: int, dim: int) -> torch.Tensor:
@@ -127,12 +126,13 @@ class TokenTransformer(nn.Module):
         Returns (B, N, d)."""
         B, N, _ = x.shape
         x = x + self.positions[:N]
-        parts = [self.cond_proj(text)[:, None, :]]  # (B, 1, d)
+        parts = [self.cond_proj(text).unsqueeze(1)]  # (B, 1, d)
         if prefix is not None:
             parts.append(prefix)
         n_prefix = sum(p.shape[1] for p in parts)
         seq = self.input_drop(torch.cat(parts + [x], dim=1))  # (B, n_prefix + N, d)
-        pad = torch.cat((valid.new_zeros(B, n_prefix), ~valid), dim=1)  # True = ignore this key
+        # Additive key mask, −inf = ignore this key, made once: the layers would each convert a boolean one again.
+        pad = torch.cat((seq.new_zeros(B, n_prefix), torch.where(valid, 0.0, -torch.inf).to(seq.dtype)), dim=1)
         if self.config.word_attention:
             if words is None or words_valid is None:
                 raise ValueError("a word_attention model needs the caption's word features")
