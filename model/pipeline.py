@@ -244,7 +244,7 @@ def sample_with_noise(logits: torch.Tensor, temperature: torch.Tensor, noise: to
     is Gumbel noise, column r for the r-th best code, −inf for a code top-k filters out. Fixed shapes and no
     host read, so it can run inside a captured graph."""
     values, codes = logits.topk(noise.shape[-1], dim=-1)  # (..., k), best first
-    return codes.gather(-1, (values / temperature + noise).argmax(-1, keepdim=True))[..., 0]
+    return codes.gather(-1, (values / temperature + noise).argmax(-1, keepdim=True)).squeeze(-1)
 
 
 def batch_bucket(rows: int) -> int:
@@ -496,7 +496,7 @@ class Pipeline:
         return _Decoding(
             rows=rows,
             length=length,
-            valid=torch.arange(length, device=self.device) < per_row(batch.tokens, 0)[:, None],
+            valid=torch.arange(length, device=self.device) < per_row(batch.tokens, 0).unsqueeze(1),
             text=_pad_rows(batch.text, rows),
             words=words,
             words_valid=words_valid,
@@ -537,7 +537,7 @@ class Pipeline:
         densely (every position is sampled, the masked ones kept). Returns the new ids and scores."""
         model = self.bundle.mask
         rank = scores.argsort(dim=1, stable=True).argsort(dim=1)
-        is_mask = rank < n_mask[:, None]  # (R, N); never a padded position (score 1e5, ranked last)
+        is_mask = rank < n_mask.unsqueeze(1)  # (R, N); never a padded position (score 1e5, ranked last)
         ids = ids.masked_fill(is_mask, model.mask_id)
         with self._autocast():
             logits = model.guided_logits(
@@ -545,8 +545,8 @@ class Pipeline:
             )  # (R, N, K)
         logits = logits.float() if self.autocast else logits  # bfloat16 back to float32 for sampling
         order = (is_mask.cumsum(1) - 1).clamp(min=0)  # (R, N) index of a masked position among its row's
-        pred = sample_with_noise(logits, dec.temperature, noise.gather(1, order[..., None].expand_as(noise)))
-        confidence = (logits.gather(-1, pred[..., None])[..., 0] - logits.logsumexp(-1)).exp()  # softmax prob
+        pred = sample_with_noise(logits, dec.temperature, noise.gather(1, order.unsqueeze(-1).expand_as(noise)))
+        confidence = (logits.gather(-1, pred.unsqueeze(-1)).squeeze(-1) - logits.logsumexp(-1)).exp()  # softmax prob
         return torch.where(is_mask, pred, ids), torch.where(is_mask, confidence, 1e5)
 
     def _residual_stage(self, batch: _Batch) -> None:

@@ -36,13 +36,15 @@ class ResidualTransformer(nn.Module):
 
     def heads(self) -> torch.Tensor:
         """(Q−1, K, d) prediction weights of layers 1..Q−1."""
-        return torch.cat((self.embeds[1:, : self.num_tokens], self.last_head[None]), dim=0)
+        layers = self.embeds.narrow(0, 1, self.num_quantizers - 2).narrow(1, 0, self.num_tokens)
+        return torch.cat((layers, self.last_head.unsqueeze(0)), dim=0)
 
     def embed_lower(self, ids: torch.Tensor, layer: torch.Tensor) -> torch.Tensor:
         """Σ_{k < layer} E_k[ids_k]: ids (B, N, L ≥ max layer) codes or [PAD], layer (B,) → (B, N, d)."""
         L = min(ids.shape[-1], self.num_quantizers - 1)
         offset = torch.arange(L, device=ids.device) * (self.num_tokens + 1)  # flatten the tables into one
-        emb = F.embedding(ids[..., :L] + offset, self.embeds[:L].reshape(-1, self.config.d_model))  # (B,N,L,d)
+        tables = self.embeds.narrow(0, 0, L).reshape(-1, self.config.d_model)
+        emb = F.embedding(ids.narrow(-1, 0, L) + offset, tables)  # (B, N, L, d)
         below = torch.arange(L, device=ids.device) < layer.unsqueeze(1)  # (B, L)
         return (emb * below.to(emb).view(-1, 1, L, 1)).sum(dim=2)
 
@@ -51,7 +53,7 @@ class ResidualTransformer(nn.Module):
         x = self.embed_lower(ids, layer)
         prefix = self.layer_token(layer).unsqueeze(1)  # (B, 1, d)
         h = self.backbone(x, text, valid, prefix=prefix)  # (B, N, d)
-        return torch.einsum("bnd,bkd->bnk", h, self.heads()[layer - 1])
+        return torch.einsum("bnd,bkd->bnk", h, self.heads().index_select(0, layer - 1))
 
     def guided_logits(
         self,

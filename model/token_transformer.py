@@ -62,7 +62,7 @@ def classifier_free_guidance(
     if conditional_only:
         return forward(text)
     logits = forward(torch.cat((text, torch.zeros_like(text))))  # conditional rows, then unconditional
-    cond, uncond = logits[:B], logits[B:]
+    cond, uncond = logits.split(B)
     s = scale.view(B, 1, 1)
     return torch.where(s == 1, cond, uncond + s * (cond - uncond))
 
@@ -125,7 +125,7 @@ class TokenTransformer(nn.Module):
         features with words_valid (B, L) bool, all False = unconditional (`word_attention` models only).
         Returns (B, N, d)."""
         B, N, _ = x.shape
-        x = x + self.positions[:N]
+        x = x + self.positions.narrow(0, 0, N)
         parts = [self.cond_proj(text).unsqueeze(1)]  # (B, 1, d)
         if prefix is not None:
             parts.append(prefix)
@@ -143,5 +143,6 @@ class TokenTransformer(nn.Module):
             h = layer(h, src_key_padding_mask=pad)
             if self.config.word_attention:
                 q = self.word_norms[i](h)
-                h = h + torch.tanh(self.word_gates[i]) * self.word_attn[i](q, keys, keys, key_padding_mask=ignore)[0]
-        return self.out(h[:, n_prefix:])  # (B, N, d)
+                gate = torch.tanh(self.word_gates.select(0, i))
+                h = h + gate * self.word_attn[i](q, keys, keys, key_padding_mask=ignore)[0]
+        return self.out(h.narrow(1, n_prefix, N))  # (B, N, d)

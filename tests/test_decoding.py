@@ -1,0 +1,133 @@
+"""The decoding loop: noise drawn per request on the host, static shapes, and the token models and one decoding
+step on a fake CUDA device (no host read, no CPU tensor mixed in), plus the profiler's sync counts."""
+
+import numpy as np
+import pytest
+import torch
+
+from omniskel.model.bundle import load_bundle, make_random_bundle
+from omniskel.model.pipeline import (
+    GenerationRequest,
+    Pipeline,
+    SamplingOptions,
+    _Batch,
+    batch_bucket,
+    gumbel,
+    sampling_noise,
+)
+from omniskel.model.skeleton import presets
+from tests.fake_cuda import fake_cuda
+
+
+@pytest.fixture(scope="module")
+def bundle_dir(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bundle")
+    make_random_bundle(path, "tiny")
+    return path
+
+
+def requests(n: int) -> list[GenerationRequest]:
+    skels = list(presets().values())
+    return [
+        GenerationRequest(
+            ["walk forward", "jump", "a person waves"][i % 3],
+            skels[i % len(skels)],
+            [1.0, 2.35, 9.8, None][i % 4],
+            40 + i,
+            SamplingOptions(steps=[10, 4, 1][i % 3], guidance_mask=[4.0, 1.0][i % 2], top_k=[0.9, 0.0][i % 2]),
+        )
+        for i in range(n)
+    ]
+
+
+def test_sampling_noise_is_each_requests_own_draws_round_by_round():
+    """Request i's noise in round s is exactly the next (counts[i][s], keep[i]) draw of its own generator."""
+    counts, keep = [[3, 2, 0, 1], [5, 5, 5, 5], [0, 0, 0, 0]], [4, 2, 3]
+    noise = sampling_noise([torch.Generator().manual_seed(s) for s in (1, 2, 3)], counts, keep, 6, 5)
+    assert noise.shape == (3, 4, 6, 5)
+    for i, seed in enumerate((1, 2, 3)):
+        g = torch.Generator().manual_seed(seed)
+        for s, n in enumerate(counts[i]):
+            block = noise[i, s]
+            torch.testing.assert_close(
+                block[:n, : keep[i]], gumbel(torch.rand(n, keep[i], generator=g)), rtol=0, atol=0
+            )
+            assert torch.isneginf(block[n:]).all() and torch.isneginf(block[:, keep[i] :]).all()
+
+
+def test_batch_buckets():
+    assert [batch_bucket(n) for n in (1, 2, 3, 5, 16, 17, 64, 65, 130)] == [1, 2, 4, 8, 16, 32, 64, 128, 192]
+
+
+def test_static_shapes_keep_tokens_the_same_alone_and_batched(bundle_dir):
+    """Padded to a batch bucket and 49 tokens, a request's tokens are still its own: alone = in a batch of 6."""
+    pipe = Pipeline.from_bundle(bundle_dir, device="cpu", static_shapes=True)
+    reqs = requests(6)
+    for req, together in zip(reqs, pipe.generate(reqs)):
+        alone = pipe.generate([req])[0]
+        np.testing.assert_array_equal(alone.tokens, together.tokens)
+        assert together.tokens.shape == (np.ceil(together.frames / 4), 3)
+    with pytest.raises(ValueError, match="static_shapes"):
+        Pipeline.from_bundle(bundle_dir, device="cpu", compile_steps=True)
+
+
+@pytest.mark.fake_cuda
+def test_length_estimator_forward_on_fake_cuda(bundle_dir):
+    length = load_bundle(bundle_dir).length
+    with fake_cuda():
+        logits = length.to("cuda").eval()(torch.zeros(3, length.net[0].in_features, device="cuda"))
+        assert logits.device.type == "cuda" and logits.shape == (3, length.max_tokens + 1)
+
+
+def _network_on_the_device(num_codes: int):
+    """Stands in for a transformer's guided_logits under the fake device: torch's own attention calls
+    Tensor.contiguous(), whose Python binding takes a CUDA device guard that a CPU-only build lacks, so no
+    nn.TransformerEncoderLayer runs under tests/fake_cuda.py. Logits depend on the ids, so the step's own work
+    (ranking, re-masking, dense sampling, confidence) runs on fake tensors as with the real network."""
+
+    def guided_logits(ids, *conditions):
+        codes = ids if ids.dim() == 2 else ids.sum(-1)
+        return torch.zeros(*codes.shape, num_codes, device=ids.device) + codes.unsqueeze(-1).float()
+
+    return guided_logits
+
+
+@pytest.mark.fake_cuda
+@pytest.mark.parametrize("static_shapes", [False, True])
+def test_a_masked_and_a_residual_decoding_step_on_fake_cuda(bundle_dir, static_shapes, monkeypatch):
+    """The steps read nothing back from the device (fake tensors refuse it) and make every tensor on it."""
+    bundle = load_bundle(bundle_dir)
+    for model in (bundle.mask, bundle.residual):
+        monkeypatch.setattr(model, "guided_logits", _network_on_the_device(model.num_tokens))
+    reqs = [GenerationRequest("walk", presets()["default"], 2.0, 1, SamplingOptions()) for _ in range(3)]
+    with fake_cuda():
+        pipe = Pipeline(bundle, device="cuda", static_shapes=static_shapes)
+        batch = _Batch([0, 1, 2], reqs, bundle.mask.num_tokens, pipe.device)
+        batch.tokens = [10, 4, 7]
+        batch.text = torch.zeros(3, bundle.mask.backbone.cond_proj.in_features, device="cuda")
+        dec = pipe._decoding(batch)
+        R, N, W = dec.rows, dec.length, max(batch.keep)
+        assert ((4, 49) if static_shapes else (3, 10)) == (R, N)
+        ids = torch.full((R, N), bundle.mask.mask_id, device="cuda")
+        scores = torch.zeros(R, N, device="cuda")
+        guidance = torch.full((R,), 4.0, device="cuda")
+        noise = torch.zeros(R, N, W, device="cuda")
+        n_mask = torch.tensor([10, 4, 7, 0][:R], device="cuda")
+        ids, scores = pipe._mask_step(ids, scores, n_mask, noise, dec, guidance, False)
+        assert ids.device.type == scores.device.type == "cuda" and ids.shape == scores.shape == (R, N)
+        q = bundle.residual.num_quantizers
+        layers = torch.zeros(R, N, q, dtype=torch.long, device="cuda")
+        codes = pipe._residual_step(layers, 1, noise, dec, guidance, False)
+        assert codes.device.type == "cuda" and codes.shape == (R, N)
+
+
+def test_profile_counts_ops_and_at_most_two_host_syncs_per_decoding_step(bundle_dir):
+    from omniskel.model.bench_pipeline import profile_pipeline
+
+    lines: list[str] = []
+    report = profile_pipeline(Pipeline.from_bundle(bundle_dir, device="cpu"), 4, 2.0, lines.append)
+    for name in ("mask", "residual"):
+        assert report["stages"][name]["aten_ops"] > 0
+        assert report["per_step"][name]["host_syncs"] <= 2
+    assert report["stages"]["mro"]["host_syncs"] > 0  # the counter sees syncs where there are some
+    assert any("per mask step" in line for line in lines)
