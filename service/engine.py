@@ -64,7 +64,8 @@ def load_pipeline(settings: Settings) -> PipelineLike:
     """The configured bundle, loaded on the configured device (blocking: call it off the event loop)."""
     device = None if settings.device == "auto" else settings.device
     return Pipeline.from_bundle(settings.resolve_bundle(), device=device, threads=settings.threads or None,
-                                foot_pinning=settings.foot_pinning)  # fmt: skip
+                                foot_pinning=settings.foot_pinning, static_shapes=settings.static_shapes,
+                                compile_steps=settings.compile_steps)  # fmt: skip
 
 
 def _is_oom(exc: BaseException) -> bool:

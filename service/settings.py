@@ -64,6 +64,12 @@ class Settings(BaseSettings):
     foot_pinning: bool = Field(
         True, description="Hold planted feet still with leg IK after MRO (foot_contact.pin_feet)."
     )
+    static_shapes: bool = Field(
+        False, description="Decode on batch buckets × 49 tokens, so every decoding step of a bucket has one shape."
+    )
+    compile_steps: bool = Field(
+        False, description="torch.compile each decoding step with CUDA graphs (CUDA only; needs static_shapes)."
+    )
 
     # batching and admission
     max_batch_size: int = Field(8, ge=1, description="Most requests in one pipeline call.")

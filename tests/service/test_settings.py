@@ -61,3 +61,14 @@ def test_foot_pinning_is_a_served_knob(monkeypatch, tiny_bundle):
     assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).foot_pinning is True
     monkeypatch.setenv("OMNISKEL_FOOT_PINNING", "false")
     assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).foot_pinning is False
+
+
+def test_static_shapes_is_a_served_knob(monkeypatch, tiny_bundle):
+    """OMNISKEL_STATIC_SHAPES reaches the pipeline; compile_steps without it is refused at load."""
+    from omniskel.service.engine import load_pipeline
+
+    assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).static_shapes is False
+    monkeypatch.setenv("OMNISKEL_STATIC_SHAPES", "true")
+    assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).static_shapes is True
+    with pytest.raises(ValueError, match="static_shapes"):
+        load_pipeline(Settings(bundle=tiny_bundle, device="cpu", static_shapes=False, compile_steps=True))
