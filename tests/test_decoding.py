@@ -1,9 +1,12 @@
 """The decoding loop: noise drawn per request on the host, static shapes, and the token models and one decoding
 step on a fake CUDA device (no host read, no CPU tensor mixed in), plus the profiler's sync counts."""
 
+import contextlib
+
 import numpy as np
 import pytest
 import torch
+from torch._subclasses.fake_tensor import FakeTensorDeviceMismatchError
 
 from omniskel.model.bundle import load_bundle, make_random_bundle
 from omniskel.model.pipeline import (
@@ -71,34 +74,45 @@ def test_static_shapes_keep_tokens_the_same_alone_and_batched(bundle_dir):
         Pipeline.from_bundle(bundle_dir, device="cpu", compile_steps=True)
 
 
+@contextlib.contextmanager
+def _networks_on_fake_cuda():
+    """Inside `fake_cuda()`, after the moves: the helper's TorchFunctionMode (which answers moves to CUDA) makes
+    torch's encoder layers take their unfused path, whose Tensor.contiguous() binding asks for a CUDA device
+    guard that a CPU-only build lacks. With torch-function modes off the layers take their fused path; the
+    FakeTensorMode still refuses a CPU tensor mixed in and any read of device data."""
+    with torch._C.DisableTorchFunction():
+        yield
+
+
 @pytest.mark.fake_cuda
-def test_length_estimator_forward_on_fake_cuda(bundle_dir):
-    length = load_bundle(bundle_dir).length
+def test_token_models_forward_on_fake_cuda(bundle_dir):
+    bundle = load_bundle(bundle_dir)
+    mask, residual, length = bundle.mask.eval(), bundle.residual.eval(), bundle.length.eval()
+    B, N, D = 3, 7, mask.backbone.cond_proj.in_features
     with fake_cuda():
-        logits = length.to("cuda").eval()(torch.zeros(3, length.net[0].in_features, device="cuda"))
-        assert logits.device.type == "cuda" and logits.shape == (3, length.max_tokens + 1)
-
-
-def _network_on_the_device(num_codes: int):
-    """Stands in for a transformer's guided_logits under the fake device: torch's own attention calls
-    Tensor.contiguous(), whose Python binding takes a CUDA device guard that a CPU-only build lacks, so no
-    nn.TransformerEncoderLayer runs under tests/fake_cuda.py. Logits depend on the ids, so the step's own work
-    (ranking, re-masking, dense sampling, confidence) runs on fake tensors as with the real network."""
-
-    def guided_logits(ids, *conditions):
-        codes = ids if ids.dim() == 2 else ids.sum(-1)
-        return torch.zeros(*codes.shape, num_codes, device=ids.device) + codes.unsqueeze(-1).float()
-
-    return guided_logits
+        for model in (mask, residual, length):
+            model.to("cuda")
+        text = torch.zeros(B, D, device="cuda")
+        valid = torch.arange(N, device="cuda") < torch.tensor([7, 3, 5], device="cuda").unsqueeze(1)
+        scale = torch.tensor([4.0, 1.0, 2.0], device="cuda")
+        ids = torch.full((B, N), mask.mask_id, device="cuda")
+        rids = torch.zeros(B, N, residual.num_quantizers, dtype=torch.long, device="cuda")
+        with _networks_on_fake_cuda():
+            logits = mask.guided_logits(ids, text, valid, scale, conditional_only=False)
+            assert logits.device.type == "cuda" and logits.shape == (B, N, mask.num_tokens)
+            logits = residual.guided_logits(rids, torch.full((B,), 2, device="cuda"), text, valid, scale, False)
+            assert logits.device.type == "cuda" and logits.shape == (B, N, residual.num_tokens)
+            assert length(text).shape == (B, length.max_tokens + 1)
+            with pytest.raises(FakeTensorDeviceMismatchError):  # the check is live: a CPU caption is caught
+                mask.guided_logits(ids, torch.zeros(B, D), valid, scale, conditional_only=False)
 
 
 @pytest.mark.fake_cuda
 @pytest.mark.parametrize("static_shapes", [False, True])
-def test_a_masked_and_a_residual_decoding_step_on_fake_cuda(bundle_dir, static_shapes, monkeypatch):
-    """The steps read nothing back from the device (fake tensors refuse it) and make every tensor on it."""
+def test_a_masked_and_a_residual_decoding_step_on_fake_cuda(bundle_dir, static_shapes):
+    """One step of each token stage, real networks included, reads nothing back from the device (fake tensors
+    refuse it) and makes every tensor on it."""
     bundle = load_bundle(bundle_dir)
-    for model in (bundle.mask, bundle.residual):
-        monkeypatch.setattr(model, "guided_logits", _network_on_the_device(model.num_tokens))
     reqs = [GenerationRequest("walk", presets()["default"], 2.0, 1, SamplingOptions()) for _ in range(3)]
     with fake_cuda():
         pipe = Pipeline(bundle, device="cuda", static_shapes=static_shapes)
@@ -113,11 +127,11 @@ def test_a_masked_and_a_residual_decoding_step_on_fake_cuda(bundle_dir, static_s
         guidance = torch.full((R,), 4.0, device="cuda")
         noise = torch.zeros(R, N, W, device="cuda")
         n_mask = torch.tensor([10, 4, 7, 0][:R], device="cuda")
-        ids, scores = pipe._mask_step(ids, scores, n_mask, noise, dec, guidance, False)
+        layers = torch.zeros(R, N, bundle.residual.num_quantizers, dtype=torch.long, device="cuda")
+        with _networks_on_fake_cuda():
+            ids, scores = pipe._mask_step(ids, scores, n_mask, noise, dec, guidance, False)
+            codes = pipe._residual_step(layers, 1, noise, dec, guidance, False)
         assert ids.device.type == scores.device.type == "cuda" and ids.shape == scores.shape == (R, N)
-        q = bundle.residual.num_quantizers
-        layers = torch.zeros(R, N, q, dtype=torch.long, device="cuda")
-        codes = pipe._residual_step(layers, 1, noise, dec, guidance, False)
         assert codes.device.type == "cuda" and codes.shape == (R, N)
 
 
