@@ -74,6 +74,18 @@ def test_static_shapes_keep_tokens_the_same_alone_and_batched(bundle_dir):
         Pipeline.from_bundle(bundle_dir, device="cpu", compile_steps=True)
 
 
+def test_decoding_steps_capture_as_one_graph_each(bundle_dir):
+    """torch.compile(fullgraph=True) refuses a graph break (a host read, a data-dependent shape); the eager
+    backend traces the steps on a CPU without compiling kernels, and the tokens stay the same."""
+    pipe = Pipeline.from_bundle(bundle_dir, device="cpu", static_shapes=True)
+    reqs = [GenerationRequest("walk", presets()["default"], 2.0 + i, i, SamplingOptions(steps=3)) for i in range(3)]
+    expected = [r.tokens for r in pipe.generate(reqs)]
+    pipe._mask_step = torch.compile(pipe._mask_step, backend="eager", fullgraph=True)
+    pipe._residual_step = torch.compile(pipe._residual_step, backend="eager", fullgraph=True)
+    for want, got in zip(expected, pipe.generate(reqs)):
+        np.testing.assert_array_equal(want, got.tokens)
+
+
 @contextlib.contextmanager
 def _networks_on_fake_cuda():
     """Inside `fake_cuda()`, after the moves: the helper's TorchFunctionMode (which answers moves to CUDA) makes
