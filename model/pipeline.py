@@ -11,7 +11,10 @@ Paper §3.4, one batched function for the CLI and the service:
 
 CFG is one forward over [conditional; unconditional] rows (conditional only when every scale in the batch is
 1). Every random draw of request i comes from its own `torch.Generator` (seeded by the request), with shapes
-that depend on that request only, so a request gives the same tokens alone or in any batch. The decoder is
+that depend on that request only, so a request gives the same tokens alone or in any batch. The draws and the
+masking schedule are made on the host before a token stage starts; its steps then sample densely over fixed
+shapes and never read the device, so a GPU runs them without waiting on the host (`static_shapes`: one shape
+per batch bucket, so a step can be captured, `compile_steps`). The decoder is
 convolutional in time, so padding to a common length would change a clip's last frames; it runs once per group
 of equal token counts instead.
 
@@ -240,9 +243,8 @@ def gumbel(uniform: torch.Tensor) -> torch.Tensor:
 
 def sample_with_noise(logits: torch.Tensor, temperature: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
     """Gumbel-max over the k best codes of (..., K) logits, each row divided by its temperature (broadcast to
-    (..., 1)): noise (..., k)
-    is Gumbel noise, column r for the r-th best code, −inf for a code top-k filters out. Fixed shapes and no
-    host read, so it can run inside a captured graph."""
+    (..., 1)). noise (..., k): Gumbel noise, column r for the r-th best code, −inf for a code top-k filters out.
+    Fixed shapes and no host read, so it can run inside a captured graph."""
     values, codes = logits.topk(noise.shape[-1], dim=-1)  # (..., k), best first
     return codes.gather(-1, (values / temperature + noise).argmax(-1, keepdim=True)).squeeze(-1)
 
@@ -325,7 +327,7 @@ class _Batch:
 
 @dataclass
 class _Decoding:
-    """The token stages' inputs, padded to `rows` × `length` (the batch and its longest clip, or with static
+    """One token stage's inputs, padded to `rows` × `length` (the batch and its longest clip, or with static
     shapes a batch bucket × max_tokens). Padding rows have no tokens, guidance 1 and no noise."""
 
     rows: int
@@ -335,6 +337,8 @@ class _Decoding:
     words: torch.Tensor | None  # (rows, L, D) and (rows, L), word_attention models only
     words_valid: torch.Tensor | None
     temperature: torch.Tensor  # (rows, 1, 1)
+    guidance: torch.Tensor  # (rows,) this stage's CFG scales
+    conditional_only: bool  # every scale is 1: no unconditional pass
     width: int  # noise columns per sampled code: the batch's largest keep
 
 
@@ -481,8 +485,8 @@ class Pipeline:
     def _autocast(self) -> torch.autocast:
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.autocast)
 
-    def _decoding(self, batch: _Batch) -> _Decoding:
-        """The token stages' padded inputs (see _Decoding), built once per stage from the host copies."""
+    def _decoding(self, batch: _Batch, guidance: list[float]) -> _Decoding:
+        """A token stage's padded inputs (see _Decoding) with its CFG scales, made once from the host copies."""
         rows, length = len(batch), max(batch.tokens)
         if self.static_shapes:
             rows, length = batch_bucket(rows), self.bundle.mask.config.max_tokens
@@ -501,6 +505,8 @@ class Pipeline:
             words=words,
             words_valid=words_valid,
             temperature=per_row(batch.temperature, 1.0).view(rows, 1, 1),
+            guidance=per_row(guidance, 1.0),
+            conditional_only=all(s == 1 for s in guidance),
             width=max(batch.keep),
         )
 
@@ -509,17 +515,15 @@ class Pipeline:
         round(cos(πt/(2(S−1))) · n) least confident tokens (at least 1) and re-samples them; a token not
         re-masked in a step is kept for good. Rows with fewer steps than the batch maximum sit out the rest.
         The schedule and all noise are made on the host before the first step, so no step reads the device."""
-        model, dev, dec = self.bundle.mask, self.device, self._decoding(batch)
+        model, dev, dec = self.bundle.mask, self.device, self._decoding(batch, batch.guidance_mask)
         n_mask = mask_schedule(batch.steps, batch.tokens)  # (B, S) host
         noise = sampling_noise(batch.generators, n_mask.tolist(), batch.keep, dec.length, dec.width)
         noise = _pad_rows(noise, dec.rows, -torch.inf).to(dev)  # (R, S, N, W)
         n_mask = _pad_rows(n_mask, dec.rows).to(dev)  # (R, S)
-        guidance = torch.tensor(batch.guidance_mask + [1.0] * (dec.rows - len(batch)), device=dev)
-        conditional_only = all(s == 1 for s in batch.guidance_mask)
         ids = torch.full((dec.rows, dec.length), model.mask_id, device=dev).masked_fill(~dec.valid, model.pad_id)
         scores = torch.zeros(dec.rows, dec.length, device=dev).masked_fill(~dec.valid, 1e5)  # low: re-mask first
         for n_mask_t, noise_t in zip(n_mask.unbind(1), noise.unbind(1)):  # the steps
-            ids, scores = self._mask_step(ids, scores, n_mask_t, noise_t, dec, guidance, conditional_only)
+            ids, scores = self._mask_step(ids, scores, n_mask_t, noise_t, dec)
         batch.ids = ids[: len(batch), : max(batch.tokens), None]  # (B, N, 1)
 
     def _mask_step(
@@ -529,8 +533,6 @@ class Pipeline:
         n_mask: torch.Tensor,
         noise: torch.Tensor,
         dec: _Decoding,
-        guidance: torch.Tensor,
-        conditional_only: bool,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """One masked-decoding step on fixed shapes: ids, scores (R, N); n_mask (R,); noise (R, N, W), row j for
         a row's j-th masked position. Row i re-masks its n_mask[i] lowest-scored tokens and samples them
@@ -541,7 +543,7 @@ class Pipeline:
         ids = ids.masked_fill(is_mask, model.mask_id)
         with self._autocast():
             logits = model.guided_logits(
-                ids, dec.text, dec.valid, guidance, dec.words, dec.words_valid, conditional_only
+                ids, dec.text, dec.valid, dec.guidance, dec.words, dec.words_valid, dec.conditional_only
             )  # (R, N, K)
         logits = logits.float() if self.autocast else logits  # bfloat16 back to float32 for sampling
         order = (is_mask.cumsum(1) - 1).clamp(min=0)  # (R, N) index of a masked position among its row's
@@ -551,36 +553,26 @@ class Pipeline:
 
     def _residual_stage(self, batch: _Batch) -> None:
         """Layers 1..Q−1, one CFG pass each, conditioned on the sum of the layers below."""
-        model, dev, dec = self.bundle.residual, self.device, self._decoding(batch)
+        model, dev, dec = self.bundle.residual, self.device, self._decoding(batch, batch.guidance_res)
         layers = model.num_quantizers - 1
         noise = sampling_noise(batch.generators, [[n] * layers for n in batch.tokens], batch.keep, dec.length,
                                dec.width)  # fmt: skip
         noise = _pad_rows(noise, dec.rows, -torch.inf).to(dev)  # (R, Q−1, N, W), row n for token n
-        guidance = torch.tensor(batch.guidance_res + [1.0] * (dec.rows - len(batch)), device=dev)
-        conditional_only = all(s == 1 for s in batch.guidance_res)
         first = torch.full((dec.rows, dec.length), model.pad_id, device=dev)
         first[: len(batch), : batch.ids.shape[1]] = batch.ids[..., 0]
         ids = torch.full((dec.rows, dec.length, model.num_quantizers), model.pad_id, device=dev)
         ids[..., 0] = first.masked_fill(~dec.valid, model.pad_id)
         for j, noise_j in enumerate(noise.unbind(1), start=1):  # layers 1..Q−1
-            ids[..., j] = self._residual_step(ids, j, noise_j, dec, guidance, conditional_only)
+            ids[..., j] = self._residual_step(ids, j, noise_j, dec)
         batch.ids = ids[: len(batch), : max(batch.tokens)]  # (B, N, Q)
 
-    def _residual_step(
-        self,
-        ids: torch.Tensor,
-        j: int,
-        noise: torch.Tensor,
-        dec: _Decoding,
-        guidance: torch.Tensor,
-        conditional_only: bool,
-    ) -> torch.Tensor:
+    def _residual_step(self, ids: torch.Tensor, j: int, noise: torch.Tensor, dec: _Decoding) -> torch.Tensor:
         """Codes (R, N) of layer j from the layers below in ids (R, N, Q), sampled at every position (noise
         (R, N, W), row n for token n); [PAD] where a row has no token."""
         model = self.bundle.residual
         layer = torch.full((dec.rows,), j, device=ids.device)
         with self._autocast():
-            logits = model.guided_logits(ids, layer, dec.text, dec.valid, guidance, conditional_only)
+            logits = model.guided_logits(ids, layer, dec.text, dec.valid, dec.guidance, dec.conditional_only)
         logits = logits.float() if self.autocast else logits
         return torch.where(dec.valid, sample_with_noise(logits, dec.temperature, noise), model.pad_id)
 

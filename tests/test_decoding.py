@@ -131,18 +131,17 @@ def test_a_masked_and_a_residual_decoding_step_on_fake_cuda(bundle_dir, static_s
         batch = _Batch([0, 1, 2], reqs, bundle.mask.num_tokens, pipe.device)
         batch.tokens = [10, 4, 7]
         batch.text = torch.zeros(3, bundle.mask.backbone.cond_proj.in_features, device="cuda")
-        dec = pipe._decoding(batch)
+        dec = pipe._decoding(batch, [4.0, 4.0, 4.0])
         R, N, W = dec.rows, dec.length, max(batch.keep)
         assert ((4, 49) if static_shapes else (3, 10)) == (R, N)
         ids = torch.full((R, N), bundle.mask.mask_id, device="cuda")
         scores = torch.zeros(R, N, device="cuda")
-        guidance = torch.full((R,), 4.0, device="cuda")
         noise = torch.zeros(R, N, W, device="cuda")
         n_mask = torch.tensor([10, 4, 7, 0][:R], device="cuda")
         layers = torch.zeros(R, N, bundle.residual.num_quantizers, dtype=torch.long, device="cuda")
         with _networks_on_fake_cuda():
-            ids, scores = pipe._mask_step(ids, scores, n_mask, noise, dec, guidance, False)
-            codes = pipe._residual_step(layers, 1, noise, dec, guidance, False)
+            ids, scores = pipe._mask_step(ids, scores, n_mask, noise, dec)
+            codes = pipe._residual_step(layers, 1, noise, dec)
         assert ids.device.type == scores.device.type == "cuda" and ids.shape == scores.shape == (R, N)
         assert codes.device.type == "cuda" and codes.shape == (R, N)
 
