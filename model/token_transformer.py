@@ -9,6 +9,9 @@ heads, which live in their own files.
 features (plus one learnt "no word" slot, so an unconditional row still has a key to attend to), scaled by
 tanh of a per-layer gate that starts at 0. Why: one pooled sentence vector blurs words such as "left" and
 "wave"; the gate at 0 makes a new model exactly the pooled-only one, so it can start from trained weights.
+
+The inference paths of the token models slice with narrow/select/unsqueeze rather than Python indexing: on a
+CPU-only build, Python indexing of a tensor on the fake CUDA device of tests/fake_cuda.py asks for CUDA hooks.
 """
 
 from __future__ import annotations
@@ -51,8 +54,8 @@ def classifier_free_guidance(
     scale: torch.Tensor,
     conditional_only: bool | None = None,
 ) -> torch.Tensor:
-    """u + s·(c − u) with per-sample scales s (B,) on the text's device. forward(conditions) runs the network on its inputs
-    stacked as many times as `conditions` (k·B, text_dim) asks and returns (k·B, N, K) logits. Rows with
+    """u + s·(c − u) with per-sample scales s (B,) on the text's device. forward(conditions) runs the network on
+    its inputs stacked as many times as `conditions` (k·B, text_dim) asks and returns (k·B, N, K) logits. Rows with
     s = 1 get c itself, and a batch where every s is 1 skips the unconditional pass (half the work).
     conditional_only: whether every s is 1, if the caller knows it on the host (None: read from `scale`, a
     host sync on a GPU)."""
