@@ -153,9 +153,9 @@ def benchmark_sizes(
     return results
 
 
+PROFILE_BATCH = 16  # the batch size the issue's op and sync goals are stated at
 # Ops whose result size or value the host must read from the device before it can go on (on a GPU: a sync).
 # item(), bool(t), int(t) and float(t) all go through _local_scalar_dense; boolean-mask indexing calls nonzero.
-PROFILE_BATCH = 16  # the batch size the issue's op and sync goals are stated at
 SYNC_OPS = ("aten::_local_scalar_dense", "aten::nonzero", "aten::masked_select", "aten::_unique2")
 
 
@@ -186,8 +186,9 @@ def profile_pipeline(
 ) -> dict[str, Any]:
     """aten ops and host syncs per stage of one batch (after a warm-up), and per decoding step: the masked
     stage over its steps, the residual stage over its layers. aten ops = the ops the code issues (an op called
-    inside another, such as a fused encoder layer's parts, is not counted again). Host syncs = SYNC_OPS events + tolist() calls;
-    a copy to the host (.cpu()) is not seen on a CPU, so outside the decoding stages they are a lower bound."""
+    inside another, such as a fused encoder layer's parts, is not counted again). Host syncs = SYNC_OPS events +
+    tolist() calls; a copy to the host (.cpu()) is not seen on a CPU, so outside the decoding stages they are a
+    lower bound."""
     requests = _requests(batch_size, duration_s)
     pipe.generate(requests)  # warm-up
     stages: dict[str, dict[str, int]] = {}
@@ -241,7 +242,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--profile",
         action="store_true",
-        help=f"also count aten ops and host syncs per stage and per decoding step (torch.profiler), at batch {PROFILE_BATCH}",
+        help=f"also count aten ops and host syncs per stage and per decoding step (torch.profiler), at batch "
+        f"{PROFILE_BATCH}",
     )
 
 
