@@ -58,7 +58,8 @@ def load_pipeline(settings: Settings) -> PipelineLike:
     device = None if settings.device == "auto" else settings.device
     restoration = restoration_from_dict(settings.restoration) if settings.restoration is not None else None
     return Pipeline.from_bundle(settings.resolve_bundle(), device=device, threads=settings.threads or None,
-                                restoration=restoration)  # fmt: skip
+                                restoration=restoration, static_shapes=settings.static_shapes,
+                                compile_steps=settings.compile_steps)  # fmt: skip
 
 
 def _is_oom(exc: BaseException) -> bool:

@@ -69,6 +69,12 @@ class Settings(BaseSettings):
         description='Served restoration options as JSON, any of {"foot_pinning": bool, "rotation_weight": number or '
         '{bone: number}} (model/restoration.py RestorationOptions); unset = the bundle\'s (bundle.json "restoration").',
     )
+    static_shapes: bool = Field(
+        False, description="Decode on batch buckets × 49 tokens, so every decoding step of a bucket has one shape."
+    )
+    compile_steps: bool = Field(
+        False, description="torch.compile each decoding step with CUDA graphs (CUDA only; needs static_shapes)."
+    )
 
     # batching and admission
     max_batch_size: int = Field(8, ge=1, description="Most requests in one pipeline call.")

@@ -54,10 +54,6 @@ def test_generate_writes_the_file_and_reports_errors(tmp_path):
     assert bad.returncode == 2 and "bundle" in bad.stderr and "Traceback" not in bad.stderr
 
 
-# Their flags get help texts on other branches (issue 20); drop a command from here once its flags all have one.
-HELP_PENDING = {("bench", "pipeline"), ("bench", "export")}  # fmt: skip
-
-
 def _command_parser(path: tuple[str, ...]):
     import argparse
 
@@ -77,8 +73,6 @@ def test_every_flag_has_a_help_text_and_every_command_says_what_it_needs():
     for path, *_ in COMMANDS:
         parser = _command_parser(path)
         assert "Needs: " in parser.description, path
-        if path in HELP_PENDING:
-            continue
         flags = [a for a in parser._actions if not isinstance(a, argparse._HelpAction)]
         assert flags and all(a.help for a in flags), (path, [a.option_strings for a in flags if not a.help])
         assert "(default: " in parser.format_help() or all(a.default is None for a in flags), path

@@ -5,8 +5,8 @@ in one JSON file, from the existing benchmarks.
                `paper` bundle, at batch 1, 4, 16, 32, 64, in fp32 and bf16: seconds per stage (each stage ends
                with torch.cuda.synchronize on CUDA), peak memory per batch size, and the share of requests
                whose tokens are the same alone as in the batch
-    profile    host syncs and kernel launches per decoding step: `bench pipeline --profile` (another branch)
-               fills this in; `profile_counts` is the place, null until then
+    profile    aten ops (a lower bound of kernel launches) and host syncs per stage and per decoding step,
+               from `bench pipeline --profile`
     serve      `bench serve` (omniskel/bench/serve.py) at 1, 4, 16, 64 clients, the server given a GPU frame budget
     train_vae  samples per second of `train vae` (a short run of configs/vae/small.yaml)
 
@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from omniskel.bench.pipeline import _requests, run_pipeline_benchmark
+from omniskel.bench.pipeline import _requests, profile_pipeline, run_pipeline_benchmark
 from omniskel.model.bundle import make_random_bundle
 from omniskel.model.paths import CONFIG_DIR, DEFAULT_BUNDLE
 from omniskel.model.pipeline import GenerationResult, Pipeline, pick_device
@@ -134,10 +134,10 @@ def token_agreement(pipe: Pipeline, batch: int, duration_s: float) -> float:
     return same / len(compared)
 
 
-def profile_counts(pipe: Pipeline, batch: int) -> dict[str, float] | None:
-    """Host syncs and kernel launches per decoding step at `batch`: the figures of `bench pipeline --profile`
-    (issue 21 item 3, another branch). Null in the JSON until that command exists to call here."""
-    return None
+def profile_counts(pipe: Pipeline, batch: int) -> dict[str, Any]:
+    """aten ops and host syncs per stage and per decoding step at `batch`: `bench pipeline --profile`'s figures.
+    (On a GPU every aten op is at least one kernel launch, so the op count bounds the launches from below.)"""
+    return profile_pipeline(pipe, batch_size=batch, log=None)
 
 
 def _peak_memory_mb(device: torch.device) -> float | None:

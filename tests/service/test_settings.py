@@ -66,3 +66,14 @@ def test_restoration_options_are_a_served_knob(monkeypatch, tiny_bundle):
     monkeypatch.setenv("OMNISKEL_RESTORATION", '{"foot_pinning": false, "rotation_weight": {"elbow": 1}}')
     with pytest.raises(ValueError, match="unknown bones: elbow"):
         Settings(bundle=tiny_bundle)
+
+
+def test_static_shapes_is_a_served_knob(monkeypatch, tiny_bundle):
+    """OMNISKEL_STATIC_SHAPES reaches the pipeline; compile_steps without it is refused at load."""
+    from omniskel.service.engine import load_pipeline
+
+    assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).static_shapes is False
+    monkeypatch.setenv("OMNISKEL_STATIC_SHAPES", "true")
+    assert load_pipeline(Settings(bundle=tiny_bundle, device="cpu")).static_shapes is True
+    with pytest.raises(ValueError, match="static_shapes"):
+        load_pipeline(Settings(bundle=tiny_bundle, device="cpu", static_shapes=False, compile_steps=True))
