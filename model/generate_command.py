@@ -17,6 +17,7 @@ from .bundle import DEFAULT_BUNDLE, BundleError
 from .motion_file import file_extensions, motion_file
 from .pipeline import GenerationResult, Pipeline
 from .request import DEFAULT_FPS, REQUEST_FIELDS, SAMPLING_FIELDS, GenerationRequest, RequestField, SamplingOptions
+from .rig import read_rig_file, understand_rig
 from .skeleton import SkeletonError, resolve_skeleton
 from .text_encoder import TextEncoderError
 
@@ -44,10 +45,18 @@ def load_skeleton_arg(skeleton: str | Path | None, preset: str | None, scale: fl
     return resolve_skeleton(spec)
 
 
+def rig_skeleton(rig: str | Path, skeleton: str | Path | None, preset: str | None, scale: float | None):
+    """The canonical Skeleton measured on a rig file (model/rig); --rig replaces --skeleton/--preset/--scale."""
+    if skeleton is not None or preset is not None or scale is not None:
+        raise SkeletonError([{"loc": ["rig"], "msg": "give --rig or --skeleton/--preset/--scale, not both"}])
+    return understand_rig(*read_rig_file(rig)).skeleton
+
+
 def generate_to_file(
     text: str,
     out: str | Path,
     *,
+    rig: str | Path | None = None,
     skeleton: str | Path | None = None,
     preset: str | None = None,
     scale: float | None = None,
@@ -58,12 +67,13 @@ def generate_to_file(
     **request: Any,
 ) -> dict[str, Any]:
     """Generate and write one motion; `request` holds the other GenerationRequest fields (duration_s, seed, …;
-    sampling None: the bundle's defaults). Returns {"out", the file's metadata (MotionFile.metadata: format,
+    sampling None: the bundle's defaults; `rig`: a rig file whose measured skeleton replaces skeleton/preset/scale,
+    the file still on the canonical joints). Returns {"out", the file's metadata (MotionFile.metadata: format,
     seed, frames, fps, …), "seconds", "timings"}. Raises SkeletonError / RequestError / ExportError / ValueError
     with the offending field."""
     start = time.perf_counter()
     fmt = output_format(out)
-    skel = load_skeleton_arg(skeleton, preset, scale)
+    skel = rig_skeleton(rig, skeleton, preset, scale) if rig is not None else load_skeleton_arg(skeleton, preset, scale)
     pipe = pipeline or Pipeline.from_bundle(bundle)
     result = pipe.generate([GenerationRequest(text=text, skeleton=skel, sampling=sampling, **request)])[0]
     if not isinstance(result, GenerationResult):
@@ -116,6 +126,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             _add_field(parser, spec, spec.default, required=not spec.nullable and spec.default is None)
     parser.add_argument("--out", required=True, type=_out_path,
                         help="output file; its extension picks the format: " + ", ".join(sorted(file_extensions())))  # fmt: skip
+    parser.add_argument("--rig", default=None,
+                        help="your character's rig file (.bvh .gltf .glb .vrm .usda .usdc .usdz): the motion is "
+                             "generated on its measured bone lengths and rest pose; the output file is still on the "
+                             "22 canonical joints (writing onto your own joints comes next); see `omniskel rig inspect`")  # fmt: skip
     parser.add_argument("--skeleton", default=None, help="skeleton JSON file (GET /v1/skeletons/schema)")
     parser.add_argument("--preset", default=None, help="named skeleton instead of a file; omitted: default")
     parser.add_argument("--scale", type=float, default=None, help="uniform scale of the preset; omitted: 1")
@@ -131,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     request = {spec.name: getattr(args, spec.name) for spec in REQUEST_FIELDS if spec.flag is not None}
     try:
         pipe = Pipeline.from_bundle(args.bundle)
-        info = generate_to_file(out=args.out, skeleton=args.skeleton, preset=args.preset, scale=args.scale,
+        info = generate_to_file(out=args.out, rig=args.rig, skeleton=args.skeleton, preset=args.preset, scale=args.scale,
                                 pipeline=pipe, sampling=replace(pipe.sampling, **given), **request)  # fmt: skip
     except (ValueError, BundleError, TextEncoderError) as exc:  # SkeletonError and RequestError are ValueErrors
         print(f"error: {exc}", file=sys.stderr)

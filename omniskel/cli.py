@@ -1,4 +1,4 @@
-"""`omniskel` command line: one entry point, a subcommand per job (data, train, generate, serve, eval, bench).
+"""`omniskel` command line: one entry point, a subcommand per job (data, train, generate, rig, serve, eval, bench).
 
 The CLI only parses arguments and prints; each job lives in its module and is named in COMMANDS below, which
 is imported only when that command runs, so `omniskel --help` stays instant."""
@@ -25,6 +25,7 @@ COMMANDS: list[tuple[tuple[str, ...], str, str, str, str, str]] = [
     (("bundle", "build"), "assemble a model bundle from trained parts", "trained SR-VAE, mask, res and length checkpoints (`train ...`)", "omniskel.model.train.t2m", "add_bundle_arguments", "run_bundle"),
     (("bundle", "random"), "a random-init bundle of a config size (tests, benchmarks)", "nothing", "omniskel.model.bundle", "add_random_arguments", "run_random"),
     (("generate",), "text + skeleton → motion file", "a model bundle (the bundled models/default, or --bundle)", "omniskel.model.generate_command", "add_arguments", "run"),
+    (("rig", "inspect"), "how a rig file (BVH, glTF/VRM, USD) maps onto the canonical joints", "nothing", "omniskel.model.rig.command", "add_arguments", "run"),
     (("serve",), "REST + gRPC service on one batching engine", "a model bundle (the bundled models/default, --bundle or OMNISKEL_BUNDLE)", "omniskel.cli", "_serve_args", "_serve"),
     (("eval", "vae"), "Table 1 analogue: SR-VAE cross-skeleton reconstruction", "a built dataset (`omniskel data build --out data/skelemotion`, about 45 s) and a trained SR-VAE or a bundle (its vae/)", "omniskel.model.eval.commands", "add_vae_arguments", "run_vae"),
     (("eval", "t2m"), "Table 2 analogue: text-to-motion on canonical and random skeletons", "a built dataset (`omniskel data build --out data/skelemotion`, about 45 s) and a model bundle", "omniskel.model.eval.commands", "add_t2m_arguments", "run_t2m"),

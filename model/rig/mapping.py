@@ -201,16 +201,16 @@ def _tree_shape(tree: _Tree, named: dict[str, int]) -> tuple[dict[str, int], lis
         side = (pos[tree.subtree[c]] - pos[b]) @ left
         return float(side[np.argmax(np.abs(side))])
 
-    branch = next((b for b in spine if sum(abs(lateral(c, b)) > 0.15 * h for c in tree.children[b]) >= 2), None)
+    off_spine = {b: [c for c in tree.children[b] if c not in spine] for b in spine}
+    branch = next((b for b in spine if any(abs(lateral(c, b)) > 0.15 * h for c in off_spine[b])), None)
     if branch is None:
-        return found, [*missing, "arm chains (two branching sideways off the upper spine)"]
-    arms = sorted(
-        (c for c in tree.children[branch] if abs(lateral(c, branch)) > 0.15 * h), key=lambda c: lateral(c, branch)
-    )
-    if not lateral(arms[0], branch) < 0 < lateral(arms[-1], branch):
-        return found, [*missing, "arm chains (one to each side off the upper spine)"]
-    for name, top in (("right", arms[0]), ("left", arms[-1])):
-        chain = tree.with_length(branch, [top, *tree.follow(top, lambda k: np.linalg.norm(pos[k] - pos[branch]))])
+        return found, [*missing, "arm chains (branching sideways off the upper spine)"]
+    for name, sign in (("left", 1.0), ("right", -1.0)):
+        sideways = [c for c in off_spine[branch] if sign * lateral(c, branch) > 0.05 * h]
+        chain = []
+        if sideways:
+            top = max(sideways, key=lambda c: sign * lateral(c, branch))
+            chain = tree.with_length(branch, [top, *tree.follow(top, lambda k: np.linalg.norm(pos[k] - pos[branch]))])
         for joint, j in zip(("collar", "shoulder", "elbow", "wrist"), chain):
             found[f"{name}_{joint}"] = j
         if len(chain) < 4:
