@@ -403,3 +403,54 @@ def test_cli_rig_inspect_prints_the_report_and_times_it(tmp_path):
     bad.write_bytes(b"glTF")
     out = subprocess.run([str(BIN), "rig", "inspect", str(bad)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "invalid_rig_file" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_generate_on_a_rig_uses_its_measured_skeleton(tmp_path):
+    from omniskel.model.bundle import make_random_bundle
+    from omniskel.model.bvh import read_bvh
+
+    bundle = tmp_path / "bundle"
+    make_random_bundle(bundle, size="tiny")
+    skeleton = a_pose(30.0)
+    rig = tmp_path / "ue5.gltf"
+    rig.write_bytes(Gltf(skeleton).rename(UE5).insert_above("spine_03", "spine_02").bytes())
+    target = tmp_path / "walk.bvh"
+    out = subprocess.run([str(BIN), "generate", "--text", "a person walks", "--rig", str(rig), "--duration", "1",
+                          "--seed", "3", "--bundle", str(bundle), "--out", str(target)],
+                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    written = read_bvh(target)
+    assert sorted(written.names) == sorted(JOINT_NAMES)  # canonical joints out, for now (in depth-first order)
+    offsets = np.array([j.offset for j in written.joints])[1:] * 0.01  # cm; the root's offset is its rest height
+    assert np.abs(offsets - skeleton.offsets[[JOINT_NAMES.index(n) for n in written.names[1:]]]).max() < 1e-5
+    both = subprocess.run([str(BIN), "generate", "--text", "x", "--rig", str(rig), "--preset", "child", "--bundle",
+                           str(bundle), "--out", str(tmp_path / "x.bvh")], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert both.returncode == 2 and "--rig" in both.stderr and "Traceback" not in both.stderr
+
+
+def test_gltf_armature_node_above_the_skeleton_in_z_up_centimetres():
+    """Blender-style: the skin's joints in Z-up centimetres under an Armature node that turns and scales them."""
+    skeleton = presets()["default"]
+    rig = Gltf(skeleton).add_root("Armature")
+    for node in rig.doc["nodes"][:22]:
+        x, y, z = node["translation"]
+        node["translation"] = [100 * x, -100 * z, 100 * y]
+    armature = rig.doc["nodes"][rig.node("Armature")]
+    armature["rotation"], armature["scale"] = [-np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)], [0.01] * 3  # −90° about X
+    rig.doc["skins"][0]["joints"].remove(rig.node("Armature"))  # the armature is no joint
+    report = inspect_rig(rig.bytes(), "gltf")
+    assert report.mapping.joints == {j: j for j in JOINT_NAMES} and report.rest_pose["kind"] == "T-pose"
+    assert_lengths(report, skeleton)
+
+
+def test_usdz_package_reads(tmp_path):
+    from pxr import UsdUtils
+
+    skeleton = presets()["stocky"]
+    layer = tmp_path / "rig.usdc"
+    layer.write_bytes(exported(skeleton, "usdc"))
+    package = tmp_path / "rig.usdz"
+    assert UsdUtils.CreateNewUsdzPackage(str(layer), str(package))
+    report = inspect_rig(package.read_bytes(), "usdz")
+    assert report.rig.format == "usdz" and report.rig.has_mesh
+    assert_lengths(report, skeleton)
