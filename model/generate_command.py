@@ -128,8 +128,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="output file; its extension picks the format: " + ", ".join(sorted(file_extensions())))  # fmt: skip
     parser.add_argument("--rig", default=None,
                         help="your character's rig file (.bvh .gltf .glb .vrm .usda .usdc .usdz): the motion is "
-                             "generated on its measured bone lengths and rest pose; the output file is still on the "
-                             "22 canonical joints (writing onto your own joints comes next); see `omniskel rig inspect`")  # fmt: skip
+                             "generated on its measured bone lengths and rest pose, but the output file is still on "
+                             "the 22 canonical joints (writing onto your own joints comes next); instead of "
+                             "--skeleton/--preset/--scale; `omniskel rig inspect` shows the mapping")  # fmt: skip
     parser.add_argument("--skeleton", default=None, help="skeleton JSON file (GET /v1/skeletons/schema)")
     parser.add_argument("--preset", default=None, help="named skeleton instead of a file; omitted: default")
     parser.add_argument("--scale", type=float, default=None, help="uniform scale of the preset; omitted: 1")
@@ -145,8 +146,9 @@ def run(args: argparse.Namespace) -> int:
     request = {spec.name: getattr(args, spec.name) for spec in REQUEST_FIELDS if spec.flag is not None}
     try:
         pipe = Pipeline.from_bundle(args.bundle)
-        info = generate_to_file(out=args.out, rig=args.rig, skeleton=args.skeleton, preset=args.preset, scale=args.scale,
-                                pipeline=pipe, sampling=replace(pipe.sampling, **given), **request)  # fmt: skip
+        info = generate_to_file(out=args.out, rig=args.rig, skeleton=args.skeleton, preset=args.preset,
+                                scale=args.scale, pipeline=pipe, sampling=replace(pipe.sampling, **given),
+                                **request)  # fmt: skip
     except (ValueError, BundleError, TextEncoderError) as exc:  # SkeletonError and RequestError are ValueErrors
         print(f"error: {exc}", file=sys.stderr)
         return 2

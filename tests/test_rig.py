@@ -239,12 +239,11 @@ def test_one_spine_joint_fewer_is_folded():
 
 @pytest.mark.parametrize("version", ["0.x", "1.0"])
 def test_vrm_human_bones_come_from_the_extension(version):
-    vrm_names = {"pelvis": "hips", "left_hip": "leftUpperLeg", "right_hip": "rightUpperLeg", "spine1": "spine",
-                 "left_knee": "leftLowerLeg", "right_knee": "rightLowerLeg", "spine2": "chest", "left_ankle": "leftFoot",
-                 "right_ankle": "rightFoot", "spine3": "upperChest", "left_foot": "leftToes", "right_foot": "rightToes",
-                 "neck": "neck", "left_collar": "leftShoulder", "right_collar": "rightShoulder", "head": "head",
-                 "left_shoulder": "leftUpperArm", "right_shoulder": "rightUpperArm", "left_elbow": "leftLowerArm",
-                 "right_elbow": "rightLowerArm", "left_wrist": "leftHand", "right_wrist": "rightHand"}  # fmt: skip
+    vrm_names = dict(zip(JOINT_NAMES, (
+        "hips", "leftUpperLeg", "rightUpperLeg", "spine", "leftLowerLeg", "rightLowerLeg", "chest", "leftFoot",
+        "rightFoot", "upperChest", "leftToes", "rightToes", "neck", "leftShoulder", "rightShoulder", "head",
+        "leftUpperArm", "rightUpperArm", "leftLowerArm", "rightLowerArm", "leftHand", "rightHand",
+    )))  # fmt: skip
     odd = {j: f"J_Bip_{i}" for i, j in enumerate(JOINT_NAMES)}  # node names that say nothing
     rig = Gltf(presets()["default"]).rename(odd)
     nodes = {j: rig.node(odd[j]) for j in JOINT_NAMES}
@@ -422,9 +421,11 @@ def test_generate_on_a_rig_uses_its_measured_skeleton(tmp_path):
     written = read_bvh(target)
     assert sorted(written.names) == sorted(JOINT_NAMES)  # canonical joints out, for now (in depth-first order)
     offsets = np.array([j.offset for j in written.joints])[1:] * 0.01  # cm; the root's offset is its rest height
-    assert np.abs(offsets - skeleton.offsets[[JOINT_NAMES.index(n) for n in written.names[1:]]]).max() < 1e-5
-    both = subprocess.run([str(BIN), "generate", "--text", "x", "--rig", str(rig), "--preset", "child", "--bundle",
-                           str(bundle), "--out", str(tmp_path / "x.bvh")], capture_output=True, text=True, timeout=300)  # fmt: skip
+    expected = skeleton.offsets[[JOINT_NAMES.index(n) for n in written.names[1:]]]
+    assert np.abs(offsets - expected).max() < 1e-5
+    both = subprocess.run([str(BIN), "generate", "--text", "x", "--rig", str(rig), "--preset", "child",
+                           "--bundle", str(bundle), "--out", str(tmp_path / "x.bvh")],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
     assert both.returncode == 2 and "--rig" in both.stderr and "Traceback" not in both.stderr
 
 

@@ -54,8 +54,11 @@ def run(args: argparse.Namespace) -> int:
                 read_ms.append((time.perf_counter() - start) * 1000)
                 understand_rig(rig, data, args.joint_map)
                 total_ms.append((time.perf_counter() - start) * 1000)
-            result["timing_ms"] = {"read": round(statistics.median(read_ms), 2),
-                                   "read_and_map": round(statistics.median(total_ms), 2), "runs": TIMED_RUNS}  # fmt: skip
+            result["timing_ms"] = {
+                "read": round(statistics.median(read_ms), 2),
+                "read_and_map": round(statistics.median(total_ms), 2),
+                "runs": TIMED_RUNS,
+            }
     except InvalidInputError as exc:
         print(f"error: {getattr(exc, 'code', 'invalid_input')}: {exc}", file=sys.stderr)
         return 2

@@ -332,9 +332,10 @@ def map_rig(
         if len(missing_named) > len(NAMED) // 2:
             family = "tree shape"
         still = [r for r in NAMED if r not in found]
+        if still and missing:
+            raise UnmappableRigError([{"loc": ["rig"], "msg": f"not a humanoid biped: missing {', '.join(missing)}"}])
         if still:
-            raise UnmappableRigError([{"loc": ["rig"], "msg": f"not a humanoid biped: missing {', '.join(missing)}"}]
-                                     if missing else [{"loc": ["rig", r], "msg": "no joint found"} for r in still])  # fmt: skip
+            raise UnmappableRigError([{"loc": ["rig", r], "msg": "no joint found"} for r in still])
 
     problems = []
     for role in LIMBS:  # each limb joint must hang below its canonical parent
