@@ -455,3 +455,17 @@ def test_usdz_package_reads(tmp_path):
     report = inspect_rig(package.read_bytes(), "usdz")
     assert report.rig.format == "usdz" and report.rig.has_mesh
     assert_lengths(report, skeleton)
+
+
+def test_a_rig_without_neck_and_with_one_spine_joint_folds_them():
+    rig = Gltf(presets()["default"]).rename(MIXAMO).remove("Spine1").remove("Spine2").remove("Neck")
+    report = inspect_rig(rig.bytes(), "gltf")
+    joints = report.mapping.joints
+    assert joints["spine1"] == {"between": ["Hips", "Spine"], "t": pytest.approx(1 / 3)}
+    assert joints["spine2"] == {"between": ["Hips", "Spine"], "t": pytest.approx(2 / 3)}
+    assert joints["spine3"] == "Spine" and joints["neck"] == {"between": ["Spine", "Head"], "t": 0.5}
+    lengths, written = report.skeleton.bone_length_dict(), presets()["default"].bone_length_dict()
+    assert lengths["neck"] + lengths["head"] == pytest.approx(
+        np.linalg.norm(presets()["default"].rest_positions()[15] - presets()["default"].rest_positions()[3]), abs=1e-6
+    )  # spine1 → head: one straight bone, split in two
+    assert written["left_knee"] == pytest.approx(lengths["left_knee"], abs=1e-6)

@@ -174,7 +174,8 @@ def _tree_shape(tree: _Tree, named: dict[str, int]) -> tuple[dict[str, int], lis
     found["pelvis"] = pelvis
     y0 = pos[pelvis, 1]
     legs = sorted((c for c in tree.children[pelvis] if goes(c, -1, y0)), key=lambda c: pos[tree.subtree[c], 1].min())
-    ups = [c for c in tree.children[pelvis] if goes(c, +1, y0) and c not in legs]
+    ups = sorted((c for c in tree.children[pelvis] if goes(c, +1, y0) and c not in legs),
+                 key=lambda c: -pos[tree.subtree[c], 1].max())  # the spine reaches highest  # fmt: skip
     missing: list[str] = []
     chains = [tree.with_length(pelvis, [c, *tree.follow(c, lambda k: -pos[k, 1])]) for c in legs[:2]]
     forward = np.array([0.0, 0.0, 1.0])
@@ -234,16 +235,19 @@ def _chain_entries(
         raise UnmappableRigError(
             [{"loc": ["rig", roles[0]], "msg": f"no joint between {tree.names[top]!r} and {tree.names[bottom]!r}"}]
         )
-    if len(chain) == 1:  # one joint: fold onto the bone from `top`
-        chain = [top, *chain]
-        where = [(i + 1) / len(roles) for i in range(len(roles))]
-    else:
-        where = [i * (len(chain) - 1) / (len(roles) - 1) for i in range(len(roles))]  # fractional chain index
+    n, k = len(chain), len(roles)
+    if n >= k:  # first, evenly spaced, last
+        picks = {role: tree.names[chain[round(i * (n - 1) / (k - 1))]] for i, role in enumerate(roles)}
+        return {role: joint for role, joint in picks.items() if role not in given}
+    if n == 1:  # one joint: the roles spread over the bone from `top` to it
+        chain, where = [top, *chain], [(i + 1) / k for i in range(k)]
+    else:  # fractional positions along the chain
+        where = [i * (n - 1) / (k - 1) for i in range(k)]
     out: dict[str, Entry] = {}
     for role, s in zip(roles, where):
         if role in given:
             continue
-        if len(chain) >= len(roles) or abs(s - round(s)) < 1e-9:
+        if abs(s - round(s)) < 1e-9:
             out[role] = tree.names[chain[round(s)]]
         else:
             a = int(s)
