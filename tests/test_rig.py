@@ -469,3 +469,19 @@ def test_a_rig_without_neck_and_with_one_spine_joint_folds_them():
         np.linalg.norm(presets()["default"].rest_positions()[15] - presets()["default"].rest_positions()[3]), abs=1e-6
     )  # spine1 → head: one straight bone, split in two
     assert written["left_knee"] == pytest.approx(lengths["left_knee"], abs=1e-6)
+
+
+@pytest.mark.parametrize("fmt", ["bvh", "glb", "gltf", "usda", "usdc"])
+def test_truncated_and_corrupted_files_give_one_of_the_two_errors(fmt):
+    data = exported(presets()["default"], fmt)
+    rng = np.random.default_rng(22)
+    cases = [data[:n] for n in rng.integers(0, len(data), 10)]
+    for _ in range(10):
+        corrupted = np.frombuffer(data, dtype=np.uint8).copy()
+        corrupted[rng.integers(0, len(data), 5)] = rng.integers(0, 256, 5)
+        cases.append(corrupted.tobytes())
+    for case in cases:
+        try:
+            inspect_rig(case, fmt)
+        except (RigFileError, UnmappableRigError) as exc:
+            assert exc.details and exc.details[0]["loc"]

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
-from .rig import MAX_JOINTS, Rig, check_finite, check_joints, fail, matrix_to_trs
+from .rig import MAX_JOINTS, Rig, RigFileError, check_finite, check_joints, fail, matrix_to_trs
 
 MAX_USDZ_ENTRIES = 1000
 
@@ -39,10 +39,7 @@ def check_usdz(data: bytes) -> None:
 
 
 def _open(path: Path) -> Usd.Stage:
-    try:
-        layer = Sdf.Layer.FindOrOpen(str(path))
-    except Exception as exc:  # pxr raises Tf.ErrorException with the parser's message
-        raise fail(["usd"], f"cannot parse: {str(exc).strip()[:300]}") from None
+    layer = Sdf.Layer.FindOrOpen(str(path))
     if layer is None:
         raise fail(["usd"], "cannot parse the layer")
     external = sorted(layer.GetCompositionAssetDependencies())
@@ -58,40 +55,58 @@ def read_usd_rig(data: bytes, fmt: str) -> Rig:
     with tempfile.TemporaryDirectory(prefix="omniskel-rig-") as tmp:
         path = Path(tmp) / f"rig.{fmt}"  # pxr picks the file format by extension
         path.write_bytes(data)
-        stage = _open(path)
-        skeletons = [UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)]
-        if not skeletons:
-            raise fail(["usd"], "has no UsdSkel Skeleton prim")
-        skeleton = max(skeletons, key=lambda s: len(s.GetJointsAttr().Get() or []))
-        where = ["usd", str(skeleton.GetPath())]
-        joints = list(skeleton.GetJointsAttr().Get() or [])
-        if len(joints) > MAX_JOINTS:
-            raise fail([*where, "joints"], f"has {len(joints)} joints; at most {MAX_JOINTS} are accepted")
-        topology = UsdSkel.Topology(joints)
-        valid, reason = topology.Validate()
-        if not valid:
-            raise fail([*where, "joints"], reason)
-        parents = [int(p) for p in topology.GetParentIndices()]
-        names = list(skeleton.GetJointNamesAttr().Get() or []) or [str(j).split("/")[-1] for j in joints]
-        if len(names) != len(joints):
-            raise fail([*where, "jointNames"], f"{len(names)} names for {len(joints)} joints")
-        check_joints([str(n) for n in names], parents, [*where, "joints"])
-        rest = skeleton.GetRestTransformsAttr().Get()
-        if rest is not None and len(rest) == len(joints):
-            local = np.array(rest, dtype=np.float64).transpose(0, 2, 1)  # Gf row vectors → column vectors
-        else:
-            bind = skeleton.GetBindTransformsAttr().Get()
-            if bind is None or len(bind) != len(joints):
-                raise fail(where, "has neither restTransforms nor bindTransforms for every joint")
-            world = np.array(bind, dtype=np.float64).transpose(0, 2, 1)
-            local = np.array([world[j] if p < 0 else np.linalg.inv(world[p]) @ world[j] for j, p in enumerate(parents)])
-        check_finite(local, names, "rest transform", where)
-        trs = [matrix_to_trs(m) for m in local]
-        offsets, rotations, scales = (np.array([t[k] for t in trs]) for k in range(3))
-        root_parent = np.array(skeleton.ComputeLocalToWorldTransform(Usd.TimeCode.Default())).T
-        metres = float(UsdGeom.GetStageMetersPerUnit(stage))
-        up = str(UsdGeom.GetStageUpAxis(stage))
-        has_mesh = any(p.IsA(UsdGeom.Mesh) and p.HasAPI(UsdSkel.BindingAPI) for p in stage.Traverse())
+        try:
+            return _read(_open(path), fmt)
+        except RigFileError:
+            raise
+        except Exception as exc:  # pxr: Tf.ErrorException from its parsers, UnicodeDecodeError from bad names, …
+            raise fail(["usd"], f"cannot parse: {_message(exc)}") from None
+
+
+def _message(exc: Exception) -> str:
+    """An exception's text, shortened; pxr's own may not even decode (invalid UTF-8 in the file's names)."""
+    try:
+        text = " ".join(str(exc).split())
+    except UnicodeDecodeError:
+        text = "the file holds text that is not UTF-8"
+    return f"{type(exc).__name__}: {text[:300]}"
+
+
+def _read(stage: Usd.Stage, fmt: str) -> Rig:
+    """The rig of an opened stage (inside read_usd_rig's error boundary)."""
+    skeletons = [UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)]
+    if not skeletons:
+        raise fail(["usd"], "has no UsdSkel Skeleton prim")
+    skeleton = max(skeletons, key=lambda s: len(s.GetJointsAttr().Get() or []))
+    where = ["usd", str(skeleton.GetPath())]
+    joints = list(skeleton.GetJointsAttr().Get() or [])
+    if len(joints) > MAX_JOINTS:
+        raise fail([*where, "joints"], f"has {len(joints)} joints; at most {MAX_JOINTS} are accepted")
+    topology = UsdSkel.Topology(joints)
+    valid, reason = topology.Validate()
+    if not valid:
+        raise fail([*where, "joints"], reason)
+    parents = [int(p) for p in topology.GetParentIndices()]
+    names = list(skeleton.GetJointNamesAttr().Get() or []) or [str(j).split("/")[-1] for j in joints]
+    if len(names) != len(joints):
+        raise fail([*where, "jointNames"], f"{len(names)} names for {len(joints)} joints")
+    check_joints([str(n) for n in names], parents, [*where, "joints"])
+    rest = skeleton.GetRestTransformsAttr().Get()
+    if rest is not None and len(rest) == len(joints):
+        local = np.array(rest, dtype=np.float64).transpose(0, 2, 1)  # Gf row vectors → column vectors
+    else:
+        bind = skeleton.GetBindTransformsAttr().Get()
+        if bind is None or len(bind) != len(joints):
+            raise fail(where, "has neither restTransforms nor bindTransforms for every joint")
+        world = np.array(bind, dtype=np.float64).transpose(0, 2, 1)
+        local = np.array([world[j] if p < 0 else np.linalg.inv(world[p]) @ world[j] for j, p in enumerate(parents)])
+    check_finite(local, names, "rest transform", where)
+    trs = [matrix_to_trs(m) for m in local]
+    offsets, rotations, scales = (np.array([t[k] for t in trs]) for k in range(3))
+    root_parent = np.array(skeleton.ComputeLocalToWorldTransform(Usd.TimeCode.Default())).T
+    metres = float(UsdGeom.GetStageMetersPerUnit(stage))
+    up = str(UsdGeom.GetStageUpAxis(stage))
+    has_mesh = any(p.IsA(UsdGeom.Mesh) and p.HasAPI(UsdSkel.BindingAPI) for p in stage.Traverse())
     warnings = (
         [] if UsdGeom.StageHasAuthoredMetersPerUnit(stage) else ["metersPerUnit unauthored: centimetres, as USD says"]
     )
