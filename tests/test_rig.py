@@ -485,3 +485,15 @@ def test_truncated_and_corrupted_files_give_one_of_the_two_errors(fmt):
             inspect_rig(case, fmt)
         except (RigFileError, UnmappableRigError) as exc:
             assert exc.details and exc.details[0]["loc"]
+
+
+@pytest.mark.parametrize("name, key", [
+    ("mixamorig:LeftUpLeg", "left:upleg"), ("mixamorigLeftUpLeg", "left:upleg"), ("thigh_l", "left:thigh"),
+    ("DEF-upper_arm.L", "left:upperarm"), ("UpperArm_R", "right:upperarm"), ("CC_Base_L_Thigh", "left:thigh"),
+    ("spine_01", ":spine1"), ("Spine01", ":spine1"), ("LThigh", "left:thigh"), ("Armature|Hips", ":hips"),
+    ("lfemur", ":lfemur"), ("Bip01 R Calf", "right:calf"), ("leg", ":leg"),
+])  # fmt: skip
+def test_name_normalisation(name, key):
+    from omniskel.model.rig.mapping import name_key
+
+    assert name_key(name) == key

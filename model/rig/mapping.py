@@ -34,7 +34,7 @@ from .rig import UnmappableRigError
 
 NAMES_DIR = Path(__file__).with_name("names")
 GENERIC_FAMILY = "generic"  # the fallback spelling list: loses ties against any named family
-NAME_PREFIXES = (("mixamorig",), ("cc", "base"), ("def",), ("bip", "1"), ("bip", "0"))  # as normalised tokens
+NAME_PREFIXES = (("mixamorig",), ("cc", "base"), ("def",), ("bip", "1"))  # as normalised tokens (Bip01 → bip 1)
 SIDES = {"l": "left", "left": "left", "r": "right", "right": "right"}
 LIMBS = tuple(f"{side}_{j}" for j in ("hip", "knee", "ankle", "foot", "collar", "shoulder", "elbow", "wrist")
               for side in ("left", "right"))  # fmt: skip

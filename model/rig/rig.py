@@ -83,13 +83,6 @@ class Rig:
         pos = self.rest_matrices()[:, :3, 3] * self.metres_per_unit
         return pos[:, [0, 2, 1]] * [1.0, 1.0, -1.0] if self.up_axis == "Z" else pos
 
-    def children(self) -> list[list[int]]:
-        kids: list[list[int]] = [[] for _ in self.names]
-        for j, p in enumerate(self.parents):
-            if p >= 0:
-                kids[p].append(j)
-        return kids
-
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) (w, x, y, z) → (..., 3, 3); normalised first, so slightly off-unit file values are fine."""
