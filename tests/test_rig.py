@@ -497,3 +497,11 @@ def test_name_normalisation(name, key):
     from omniskel.model.rig.mapping import name_key
 
     assert name_key(name) == key
+
+
+def test_a_rig_without_collars_folds_them_onto_the_upper_arm_bone():
+    rig = Gltf(presets()["default"]).rename(MIXAMO).remove("LeftShoulder").remove("RightShoulder")
+    report = inspect_rig(rig.bytes(), "gltf")
+    assert report.mapping.joints["left_collar"] == {"between": ["Spine2", "LeftArm"], "t": 0.5}
+    assert report.mapping.decided_by["right_collar"] == "fold" and report.mapping.joints["spine3"] == "Spine2"
+    assert_lengths(report, presets()["default"], [b for b in BONE_NAMES if "collar" not in b and "shoulder" not in b])

@@ -12,8 +12,9 @@ How, in order:
 2. Tree shape, for the limb joints names did not decide: the pelvis is the joint whose subtrees go down twice
    (legs) and up once (spine); the arms branch off the upper spine sideways; left is the side the character's
    left points to (+X, or from the toes' direction when the rig has feet).
-3. Chains: the spine is the path pelvis → the joint the collars and the neck branch from (spine3), the neck the
-   path from there to the head. Longer chains map their first, middle and last joints; shorter ones fold.
+3. Chains: the spine is the path pelvis → the joint the arms and the neck branch from (spine3), the neck the
+   path from there to the head. Longer chains map their first, middle and last joints; shorter ones fold, and
+   so does a missing collar (an upper arm hanging off the spine: the collar sits halfway along that bone).
 A user's `joint_map` ({canonical: joint}) overrides any of this. Whatever cannot be found raises
 UnmappableRigError listing every missing chain or joint.
 """
@@ -326,7 +327,18 @@ def map_rig(
     for canonical, joint in joint_map.items():
         found[canonical] = index[joint]
         decided[canonical] = "joint_map"
-    missing_named = [r for r in NAMED if r not in found]
+    folds: dict[str, Entry] = {}
+    for side in ("left", "right"):  # no collar joint (the upper arm hangs off the spine): fold it onto that bone
+        collar, shoulder = found.get(f"{side}_collar"), found.get(f"{side}_shoulder")
+        if (
+            collar is None
+            and shoulder is not None
+            and "head" in found
+            and tree.is_below(found["head"], parents[shoulder])
+        ):
+            folds[f"{side}_collar"] = {"between": [names[parents[shoulder]], names[shoulder]], "t": 0.5}
+            decided[f"{side}_collar"] = "fold"
+    missing_named = [r for r in NAMED if r not in found and r not in folds]
     if missing_named:
         shape, missing = _tree_shape(tree, {r: j for r, j in found.items() if r == "pelvis"})
         for role in missing_named:
@@ -335,7 +347,7 @@ def map_rig(
                 decided[role] = "tree"
         if len(missing_named) > len(NAMED) // 2:
             family = "tree shape"
-        still = [r for r in NAMED if r not in found]
+        still = [r for r in NAMED if r not in found and r not in folds]
         if still and missing:
             raise UnmappableRigError([{"loc": ["rig"], "msg": f"not a humanoid biped: missing {', '.join(missing)}"}])
         if still:
@@ -351,14 +363,14 @@ def map_rig(
                     "msg": f"{names[found[role]]!r} is not below {parent} ({names[found[parent]]!r})",
                 }
             )
-    collars = [found[r] for r in ("left_collar", "right_collar")]
-    branch = _lowest_common_ancestor(tree, [*collars, found["head"]])
+    shoulders = [found[r] for r in ("left_shoulder", "right_shoulder")]
+    branch = _lowest_common_ancestor(tree, [*shoulders, found["head"]])
     if not tree.is_below(branch, found["pelvis"]) and branch != found["pelvis"]:
         problems.append({"loc": ["rig", "spine"], "msg": "the arms and the head do not branch above the pelvis"})
     if problems:
         raise UnmappableRigError(problems)
 
-    joints: dict[str, Entry] = {role: names[j] for role, j in found.items()}
+    joints: dict[str, Entry] = {**folds, **{role: names[j] for role, j in found.items()}}
     upper = joints.get("spine3")
     spine_top = index[upper] if isinstance(upper, str) else branch
     spine = _chain_entries(tree, found["pelvis"], spine_top, ("spine1", "spine2", "spine3"), joints)
