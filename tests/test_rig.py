@@ -453,7 +453,7 @@ def test_usdz_package_reads(tmp_path):
     package = tmp_path / "rig.usdz"
     assert UsdUtils.CreateNewUsdzPackage(str(layer), str(package))
     report = inspect_rig(package.read_bytes(), "usdz")
-    assert report.rig.format == "usdz" and report.rig.has_mesh
+    assert report.rig.format == "usdz" and report.rig.has_mesh and report.rig.skeleton_path == "/Character/Skeleton"
     assert_lengths(report, skeleton)
 
 

@@ -42,7 +42,8 @@ class Rig:
     """Joints in parent-before-child order, rest transforms local to the parent, in the file's units and axes.
 
     The root's parent transform (scene nodes above a glTF skeleton, a USD Skeleton's prim transform) is
-    `root_parent`; `nodes` (glTF node index per joint) and `skin` let a writer animate the user's own file.
+    `root_parent`; `nodes` (glTF node index per joint) and `skin`, or USD's `skeleton_path`, let a writer animate
+    the user's own file.
     """
 
     format: str  # bvh, gltf, glb, usda, usdc, usdz
@@ -56,6 +57,7 @@ class Rig:
     root_parent: np.ndarray = field(default_factory=lambda: np.eye(4))  # (4, 4) column-vector matrix
     nodes: tuple[int, ...] | None = None  # glTF: the node of each joint
     skin: int | None = None  # glTF: the skin whose joints these are
+    skeleton_path: str | None = None  # USD: the Skeleton prim
     humanoid: dict[str, str] = field(default_factory=dict)  # VRM humanBones: bone name → joint name
     has_mesh: bool = False
     warnings: tuple[str, ...] = ()

@@ -114,4 +114,4 @@ def _read(stage: Usd.Stage, fmt: str) -> Rig:
         raise fail(["usd", "upAxis"], f"{up!r}; Y or Z expected")
     return Rig(format=fmt, names=tuple(str(n) for n in names), parents=tuple(parents), offsets=offsets,
                rotations=rotations, scales=scales, metres_per_unit=metres, up_axis=up, root_parent=root_parent,
-               has_mesh=has_mesh, warnings=tuple(warnings))  # fmt: skip
+               skeleton_path=str(skeleton.GetPath()), has_mesh=has_mesh, warnings=tuple(warnings))  # fmt: skip
