@@ -19,6 +19,7 @@ from .rig import Rig, UnmappableRigError
 
 T_POSE_MAX_DEG = 10.0  # upper arms at most this far below horizontal: a T-pose
 A_POSE_MAX_DEG = 70.0  # beyond it the arms hang (an "other" rest pose)
+ARM_ASYMMETRY_DEG = 10.0  # arms further apart than this get a warning
 
 
 def rig_id(data: bytes) -> str:
@@ -64,19 +65,14 @@ def _facing_turn(points: np.ndarray) -> np.ndarray:
 
 def _rest_pose(offsets: np.ndarray) -> tuple[dict[str, Any], list[str]]:
     """The arms' rest angle below horizontal (upper arm: shoulder → elbow), averaged over both sides."""
-    angles = [
-        float(
-            np.degrees(np.arcsin(np.clip(-offsets[JOINT_INDEX[e], 1] / np.linalg.norm(offsets[JOINT_INDEX[e]]), -1, 1)))
-        )
-        for e in ("left_elbow", "right_elbow")
-    ]
-    mean = float(np.mean(angles))
+    upper_arms = offsets[[JOINT_INDEX["left_elbow"], JOINT_INDEX["right_elbow"]]]  # (2, 3)
+    down = -upper_arms[:, 1] / np.linalg.norm(upper_arms, axis=1)
+    left, right = np.degrees(np.arcsin(np.clip(down, -1.0, 1.0)))
+    mean = float(left + right) / 2
     kind = "T-pose" if abs(mean) <= T_POSE_MAX_DEG else "A-pose" if 0 < mean <= A_POSE_MAX_DEG else "other"
-    warnings = (
-        []
-        if abs(angles[0] - angles[1]) <= 10
-        else [f"the arms rest at different angles ({angles[0]:.0f}° and {angles[1]:.0f}°)"]
-    )
+    warnings = []
+    if abs(left - right) > ARM_ASYMMETRY_DEG:
+        warnings.append(f"the arms rest at different angles (left {left:.0f}°, right {right:.0f}°)")
     return {"kind": kind, "arm_angle_deg": round(mean, 2)}, warnings
 
 
