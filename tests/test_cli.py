@@ -17,7 +17,7 @@ def run(*args: str) -> subprocess.CompletedProcess:
 def test_help_lists_every_job():
     out = run("--help")
     assert out.returncode == 0
-    for command in ("data", "train", "generate", "serve", "eval", "bench"):
+    for command in ("data", "train", "generate", "rig", "serve", "eval", "bench"):
         assert command in out.stdout
 
 
