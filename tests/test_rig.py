@@ -505,3 +505,23 @@ def test_a_rig_without_collars_folds_them_onto_the_upper_arm_bone():
     assert report.mapping.joints["left_collar"] == {"between": ["Spine2", "LeftArm"], "t": 0.5}
     assert report.mapping.decided_by["right_collar"] == "fold" and report.mapping.joints["spine3"] == "Spine2"
     assert_lengths(report, presets()["default"], [b for b in BONE_NAMES if "collar" not in b and "shoulder" not in b])
+
+
+def test_tree_shape_on_an_unnamed_a_pose_rig_with_fingers_facing_plus_x():
+    skeleton = a_pose(35.0)
+    names = {j: f"n{i:02d}" for i, j in enumerate(JOINT_NAMES)}
+    rig = Gltf(skeleton).rename(names)
+    for side, x in (("left", 1.0), ("right", -1.0)):  # two three-joint fingers per hand
+        for f in range(2):
+            parent = names[f"{side}_wrist"]
+            for k in range(3):
+                rig.add_leaf(parent, f"{side}_f{f}{k}", [x * 0.03, -0.01 * f, 0.0])
+                parent = f"{side}_f{f}{k}"
+    for node in rig.doc["nodes"]:  # the character turned +90° about Y: it faces +X
+        if "translation" in node:
+            x, y, z = node["translation"]
+            node["translation"] = [z, y, -x]
+    report = inspect_rig(rig.bytes(), "gltf")
+    assert report.mapping.family == "tree shape" and report.mapping.joints == names
+    assert report.rest_pose["kind"] == "A-pose" and abs(report.rest_pose["arm_angle_deg"] - 35.0) < 1e-6
+    assert np.abs(report.skeleton.offsets - skeleton.offsets).max() < TOLERANCE_M
