@@ -1,4 +1,4 @@
-"""Rig files in (model/rig): readers, the mapping onto the canonical joints, the report, malformed files.
+"""UserRig files in (model/rig): readers, the mapping onto the canonical joints, the report, malformed files.
 
 Every rig is made here: the project's exporters write a canonical rig, which is then rewritten into other
 families' spellings and shapes (renamed joints, fingers, twist and end joints, more and fewer spine joints,

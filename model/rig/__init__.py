@@ -1,4 +1,4 @@
-"""Users' rig files: read (BVH, glTF/VRM, USD) into one `Rig`, mapped onto the canonical joints, reported.
+"""Users' rig files: read (BVH, glTF/VRM, USD) into one `UserRig`, mapped onto the canonical joints, reported.
 
     report = inspect_rig(data, "glb", joint_map=None)   # or read_rig_file(path) + understand_rig(rig, data)
     report.to_json()    # rig_id, format, mapping, extra_joints, bone_lengths, units, up_axis, rest_pose, warnings
@@ -12,8 +12,23 @@ unmappable_rig) for a rig that is no humanoid biped or a joint_map that cannot b
 from .mapping import RigMapping, canonical_positions, map_rig
 from .read import RIG_FORMATS, format_of, read_rig, read_rig_file
 from .report import RigReport, inspect_rig, rig_id, understand_rig
-from .rig import MAX_FILE_BYTES, MAX_JOINTS, Rig, RigFileError, UnmappableRigError
+from .rig import MAX_FILE_BYTES, MAX_JOINTS, RigFileError, UnmappableRigError, UserRig
 
-__all__ = ["MAX_FILE_BYTES", "MAX_JOINTS", "RIG_FORMATS", "Rig", "RigFileError", "RigMapping", "RigReport",
-           "UnmappableRigError", "canonical_positions", "format_of", "inspect_rig", "map_rig", "read_rig",
-           "read_rig_file", "rig_id", "understand_rig"]  # fmt: skip
+__all__ = [
+           "MAX_FILE_BYTES",
+           "MAX_JOINTS",
+           "RIG_FORMATS",
+           "RigFileError",
+           "RigMapping",
+           "RigReport",
+           "UnmappableRigError",
+           "UserRig",
+           "canonical_positions",
+           "format_of",
+           "inspect_rig",
+           "map_rig",
+           "read_rig",
+           "read_rig_file",
+           "rig_id",
+           "understand_rig",
+]  # fmt: skip

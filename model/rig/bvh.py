@@ -13,7 +13,7 @@ import numpy as np
 
 from ..bvh import BvhError, parse_bvh
 from ..skeleton import HEIGHT_RANGE_M
-from .rig import UNITS_M, Rig, check_finite, check_joints, fail
+from .rig import UNITS_M, UserRig, check_finite, check_joints, fail
 
 
 def infer_up_axis(points: np.ndarray) -> str:
@@ -29,7 +29,7 @@ def infer_units(height: float) -> str | None:
     return None
 
 
-def read_bvh_rig(data: bytes) -> Rig:
+def read_bvh_rig(data: bytes) -> UserRig:
     try:
         motion = parse_bvh(data.decode("utf-8", errors="replace"))
     except (BvhError, ValueError) as exc:  # ValueError: a number that does not parse
@@ -40,7 +40,7 @@ def read_bvh_rig(data: bytes) -> Rig:
     offsets = np.array([j.offset for j in motion.joints], dtype=np.float64)  # (J, 3)
     check_finite(offsets, names, "OFFSET", ["hierarchy"])
     count = len(names)
-    rig = Rig(format="bvh", names=tuple(names), parents=tuple(parents), offsets=offsets,
+    rig = UserRig(format="bvh", names=tuple(names), parents=tuple(parents), offsets=offsets,
               rotations=np.tile([1.0, 0.0, 0.0, 0.0], (count, 1)), scales=np.ones((count, 3)),
               metres_per_unit=1.0, up_axis="Y")  # fmt: skip
     points = rig.rest_matrices()[:, :3, 3]

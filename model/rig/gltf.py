@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .rig import MAX_JOINTS, Rig, check_finite, check_joints, fail, matrix_to_trs, quat_to_matrix
+from .rig import MAX_JOINTS, UserRig, check_finite, check_joints, fail, matrix_to_trs, quat_to_matrix
 
 MAX_NODES = 64 * MAX_JOINTS  # joints plus meshes, lights, props: a character file has far fewer
 GLB_MAGIC, GLB_JSON_CHUNK = b"glTF", 0x4E4F534A
@@ -137,7 +137,7 @@ def _vrm_bones(doc: dict[str, Any]) -> dict[str, int]:
     return {name: n for name, n in pairs if isinstance(name, str) and isinstance(n, int)}
 
 
-def read_gltf_rig(data: bytes, fmt: str) -> Rig:
+def read_gltf_rig(data: bytes, fmt: str) -> UserRig:
     """`fmt` is "glb" or "gltf" (JSON; a .vrm is a GLB)."""
     doc = _document(glb_json(data) if fmt == "glb" else data.decode("utf-8", errors="replace"))
     nodes = doc["nodes"]
@@ -193,6 +193,6 @@ def read_gltf_rig(data: bytes, fmt: str) -> Rig:
     humanoid = {bone: names[index[n]] for bone, n in bones.items() if n in index}
     warnings = [] if len(humanoid) == len(bones) else ["some VRM humanBones are not skin joints and were ignored"]
     has_mesh = any("mesh" in n and "skin" in n for n in nodes)
-    return Rig(format=fmt, names=tuple(names), parents=tuple(parents), offsets=offsets, rotations=rotations,
+    return UserRig(format=fmt, names=tuple(names), parents=tuple(parents), offsets=offsets, rotations=rotations,
                scales=scales, metres_per_unit=1.0, up_axis="Y", root_parent=root_parent, nodes=tuple(order),
                skin=skin, humanoid=humanoid, has_mesh=has_mesh, warnings=tuple(warnings))  # fmt: skip

@@ -1,4 +1,4 @@
-"""A rig file's bytes → a `Rig`: the format from the file name (or given), the size checked before parsing."""
+"""A rig file's bytes → a `UserRig`: the format from the file name (or given), the size checked before parsing."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from pathlib import Path
 
 from .bvh import read_bvh_rig
 from .gltf import read_gltf_rig
-from .rig import MAX_FILE_BYTES, Rig, fail
+from .rig import MAX_FILE_BYTES, UserRig, fail
 from .usd import read_usd_rig
 
 RIG_FORMATS = ("bvh", "gltf", "glb", "usda", "usdc", "usdz")
@@ -24,7 +24,7 @@ def format_of(filename: str | Path, data: bytes) -> str:
     return fmt
 
 
-def read_rig(data: bytes, fmt: str) -> Rig:
+def read_rig(data: bytes, fmt: str) -> UserRig:
     """Parse a rig file of format `fmt` (one of RIG_FORMATS). Raises RigFileError naming where it failed."""
     if fmt not in RIG_FORMATS:
         raise fail(["format"], f"unknown rig format {fmt!r}; supported: {', '.join(RIG_FORMATS)}")
@@ -37,7 +37,7 @@ def read_rig(data: bytes, fmt: str) -> Rig:
     return read_usd_rig(data, fmt)
 
 
-def read_rig_file(path: str | Path) -> tuple[Rig, bytes]:
+def read_rig_file(path: str | Path) -> tuple[UserRig, bytes]:
     """A rig file from disk and its bytes (the rig id is their hash)."""
     path = Path(path)
     try:

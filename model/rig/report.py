@@ -15,7 +15,7 @@ import numpy as np
 from ..skeleton import BONE_NAMES, JOINT_INDEX, PARENTS, Skeleton, SkeletonError, resolve_skeleton
 from .mapping import EXTRA_HANDLING, RigMapping, canonical_positions, map_rig
 from .read import read_rig
-from .rig import Rig, UnmappableRigError
+from .rig import UnmappableRigError, UserRig
 
 T_POSE_MAX_DEG = 10.0  # upper arms at most this far below horizontal: a T-pose
 A_POSE_MAX_DEG = 70.0  # beyond it the arms hang (an "other" rest pose)
@@ -30,7 +30,7 @@ def rig_id(data: bytes) -> str:
 @dataclass(frozen=True)
 class RigReport:
     rig_id: str
-    rig: Rig
+    rig: UserRig
     mapping: RigMapping
     skeleton: Skeleton  # canonical joints with the rig's bone lengths and rest directions
     rest_pose: dict[str, Any]  # {"kind": "T-pose" | "A-pose" | "other", "arm_angle_deg": float}
@@ -76,7 +76,7 @@ def _rest_pose(offsets: np.ndarray) -> tuple[dict[str, Any], list[str]]:
     return {"kind": kind, "arm_angle_deg": round(mean, 2)}, warnings
 
 
-def understand_rig(rig: Rig, data: bytes, joint_map: dict[str, str] | None = None) -> RigReport:
+def understand_rig(rig: UserRig, data: bytes, joint_map: dict[str, str] | None = None) -> RigReport:
     """Map a read rig onto the canonical joints and measure its skeleton. Raises UnmappableRigError."""
     world = rig.rest_positions_m()  # (J, 3)
     mapping = map_rig(rig.names, rig.parents, world, humanoid=rig.humanoid, joint_map=joint_map)

@@ -38,7 +38,7 @@ def fail(where: list[Any], msg: str) -> RigFileError:
 
 
 @dataclass(frozen=True)
-class Rig:
+class UserRig:
     """Joints in parent-before-child order, rest transforms local to the parent, in the file's units and axes.
 
     The root's parent transform (scene nodes above a glTF skeleton, a USD Skeleton's prim transform) is

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
-from .rig import MAX_JOINTS, Rig, RigFileError, check_finite, check_joints, fail, matrix_to_trs
+from .rig import MAX_JOINTS, RigFileError, UserRig, check_finite, check_joints, fail, matrix_to_trs
 
 MAX_USDZ_ENTRIES = 1000
 
@@ -48,7 +48,7 @@ def _open(path: Path) -> Usd.Stage:
     return Usd.Stage.Open(layer)
 
 
-def read_usd_rig(data: bytes, fmt: str) -> Rig:
+def read_usd_rig(data: bytes, fmt: str) -> UserRig:
     """`fmt` is "usda", "usdc" or "usdz"."""
     if fmt == "usdz":
         check_usdz(data)
@@ -72,7 +72,7 @@ def _message(exc: Exception) -> str:
     return f"{type(exc).__name__}: {text[:300]}"
 
 
-def _read(stage: Usd.Stage, fmt: str) -> Rig:
+def _read(stage: Usd.Stage, fmt: str) -> UserRig:
     """The rig of an opened stage (inside read_usd_rig's error boundary)."""
     skeletons = [UsdSkel.Skeleton(p) for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton)]
     if not skeletons:
@@ -112,6 +112,6 @@ def _read(stage: Usd.Stage, fmt: str) -> Rig:
     )
     if up not in ("Y", "Z"):
         raise fail(["usd", "upAxis"], f"{up!r}; Y or Z expected")
-    return Rig(format=fmt, names=tuple(str(n) for n in names), parents=tuple(parents), offsets=offsets,
+    return UserRig(format=fmt, names=tuple(str(n) for n in names), parents=tuple(parents), offsets=offsets,
                rotations=rotations, scales=scales, metres_per_unit=metres, up_axis=up, root_parent=root_parent,
                skeleton_path=str(skeleton.GetPath()), has_mesh=has_mesh, warnings=tuple(warnings))  # fmt: skip
