@@ -75,24 +75,26 @@ class RequestCancelledError(Exception):
     """The caller's should_cancel(i) returned True between two stages; the request was dropped."""
 
 
+def _bundle_options(bundle: Bundle, section: str, from_dict: Callable[[dict[str, Any]], Any], what: str) -> Any:
+    """Options from bundle.json's `section` (any subset of the fields; absent: the defaults), or a BundleError."""
+    try:
+        return from_dict(bundle.manifest.get(section, {}))
+    except ValueError as exc:
+        raise BundleError(f"bundle {bundle.model_id}: bad {what}: {exc}") from exc
+
+
 def bundle_sampling(bundle: Bundle) -> SamplingOptions:
     """The bundle's sampling defaults: bundle.json "sampling" (chosen when the bundle was built), else the paper's."""
-    try:
-        return sampling_from_dict(bundle.manifest.get("sampling", {}))
-    except ValueError as exc:
-        raise BundleError(f"bundle {bundle.model_id}: bad sampling defaults: {exc}") from exc
+    return _bundle_options(bundle, "sampling", sampling_from_dict, "sampling defaults")
+
+
+def bundle_restoration(bundle: Bundle) -> RestorationOptions:
+    """The bundle's restoration options: bundle.json "restoration", else the defaults."""
+    return _bundle_options(bundle, "restoration", restoration_from_dict, "restoration options")
 
 
 class DeviceUnavailableError(RuntimeError):
     """A device was asked for by name and this process cannot use it."""
-
-
-def bundle_restoration(bundle: Bundle) -> RestorationOptions:
-    """The bundle's restoration options: bundle.json "restoration" (any subset of the fields), else the defaults."""
-    try:
-        return restoration_from_dict(bundle.manifest.get("restoration", {}))
-    except ValueError as exc:
-        raise BundleError(f"bundle {bundle.model_id}: bad restoration options: {exc}") from exc
 
 
 def pick_device(device: str | torch.device | None = None) -> torch.device:

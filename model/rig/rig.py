@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InvalidInputError
+from ..export.rig import quat_to_matrix_np
 
 MAX_FILE_BYTES = 32 * 1024 * 1024  # the issue's default upload limit; also caps what a .usdz may unpack to
 MAX_JOINTS = 1024  # more is not a character (100,000-joint files are refused before any FK)
@@ -88,17 +89,7 @@ class UserRig:
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(..., 4) (w, x, y, z) → (..., 3, 3); normalised first, so slightly off-unit file values are fine."""
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    m = np.stack(
-        (
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-        ),
-        axis=-1,
-    )  # fmt: skip
-    return m.reshape(q.shape[:-1] + (3, 3))
+    return quat_to_matrix_np(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
 def matrix_to_trs(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -39,4 +39,4 @@ def test_readme_grpc_example_works_with_reflection_alone(tiny_server):
     printed = json_format.MessageToDict(response)  # grpcurl's output: lowerCamelCase, bytes as base64
     data = base64.b64decode(printed["data"])  # `jq -r .data | base64 -d`
     assert data.startswith(b"HIERARCHY") and printed["format"] == "FORMAT_BVH"
-    assert printed["seed"] == "7" and printed["frames"] == 80  # int64 prints as a string; 4 s at 20 fps
+    assert printed["seed"] == 7 and printed["frames"] == 80  # seed is a uint32 (a JSON number); 4 s at 20 fps
