@@ -48,6 +48,8 @@ OUT_OF_MEMORY = ErrorKind("out_of_memory", 503, grpc.StatusCode.UNAVAILABLE)
 DEADLINE_EXCEEDED = ErrorKind("deadline_exceeded", 504, grpc.StatusCode.DEADLINE_EXCEEDED)
 CANCELLED = ErrorKind("cancelled", 499, grpc.StatusCode.CANCELLED)  # 499: nginx's "client closed request"
 INTERNAL = ErrorKind("internal", 500, grpc.StatusCode.INTERNAL)  # a server fault, never the caller's input
+NOT_QUEUED = ErrorKind("not_queued", 429, grpc.StatusCode.UNAVAILABLE)  # the job store could not take the job
+KINDS = {kind.code: kind for kind in list(globals().values()) if isinstance(kind, ErrorKind)}
 
 
 class ServiceError(Exception):
@@ -77,6 +79,14 @@ class ServiceError(Exception):
 
     def headers(self) -> dict[str, str]:
         return {"Retry-After": str(self.retry_after_s)} if self.retry_after_s is not None else {}
+
+    def as_dict(self) -> dict[str, Any]:
+        """The error as stored with a job (from_dict turns it back)."""
+        return {"code": self.code, "message": self.message, "details": self.details}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ServiceError:
+        return cls(KINDS.get(data["code"], INTERNAL), data["message"], data["details"])
 
     def grpc_status(self, request_id: str | None) -> grpc.Status:
         """The rich gRPC status (google.rpc.Status with BadRequest + ErrorInfo) for context.abort_with_status."""

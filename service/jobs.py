@@ -1,27 +1,41 @@
-"""Async jobs: POST returns an unguessable id at once, the generation runs on the engine in the background, the
-result is kept for `job_ttl_s` and then expires (410 while we still remember the id, 404 after that)."""
+"""Async jobs: POST stores the job in the job store (service/store/) and returns an unguessable id; any replica
+on that store claims it, runs it on its engine and stores the result, which every replica can then serve for
+`job_ttl_s` (410 after that, with when it expired; 404 for ids it never knew or another key's jobs)."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
+import os
 import secrets
+import socket
 import time
-from collections import OrderedDict
-from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict
+from datetime import UTC, datetime
 from typing import Any
 
 from omniskel.model.motion_file import MotionFile
 from omniskel.model.request import PIPELINE_STAGES
 
 from . import errors
+from .engine import Engine
 from .errors import ServiceError
 from .metrics import Metrics
+from .request_to_file import generate_file, parse_body
+from .settings import Settings
+from .store import JobRecord, JobStore, StoreFullError, open_store
+
+log = logging.getLogger("omniskel.jobs")
 
 # Progress order of a generation (jobs and gRPC streams): the pipeline's stages between queueing and export.
 PROGRESS_STAGES = ("queued", *PIPELINE_STAGES, "export")
 JOB_STATES = ("queued", "running", "done", "failed", "cancelled")
+KEEP_EVERY_S = 0.25  # how often a running job renews its claim, records its stage and checks for a DELETE
+IDLE_POLL_S = 0.05  # how often an idle replica looks for jobs queued by another one
+SWEEP_EVERY_S = 1.0
+# the engine could not take the job now: it goes back to the queue instead of failing
+REQUEUE_KINDS = (errors.QUEUE_FULL, errors.NOT_READY, errors.DRAINING)
 
 
 def progress_of(stage: str) -> float:
@@ -29,134 +43,195 @@ def progress_of(stage: str) -> float:
     return PROGRESS_STAGES.index(stage) / len(PROGRESS_STAGES) if stage in PROGRESS_STAGES else 0.0
 
 
-@dataclass(eq=False)
-class Job:
-    id: str
-    created_at: float = field(default_factory=time.time)
-    state: str = "queued"
-    stage: str = "queued"
-    finished_at: float | None = None
-    result: MotionFile | None = None
-    error: ServiceError | None = None
-    task: asyncio.Task | None = None
-
-    def set_stage(self, stage: str) -> None:
-        if self.state in ("queued", "running"):
-            self.state, self.stage = "running", stage
-
-    @property
-    def progress(self) -> float:
-        if self.state == "done":
-            return 1.0
-        return progress_of(self.stage)
-
-    def status(self, status_url: str) -> dict[str, Any]:
-        body: dict[str, Any] = {
-            "id": self.id,
-            "status": self.state,
-            "stage": self.stage,
-            "progress": round(self.progress, 3),
-            "created_at": self.created_at,
-            "finished_at": self.finished_at,
-            "status_url": status_url,
-            "result_url": f"{status_url}/result" if self.state == "done" else None,
-            "error": self.error.body(None)["error"] if self.error is not None else None,
-        }
-        if self.result is not None:
-            body.update(
-                seed=self.result.seed,
-                frames=self.result.frames,
-                fps=self.result.fps,
-                format=self.result.format,
-                model_id=self.result.model_id,
-            )
-        return body
+def job_status(job: JobRecord, status_url: str) -> dict[str, Any]:
+    """The JSON a poll returns."""
+    body: dict[str, Any] = {
+        "id": job.id,
+        "status": job.state,
+        "stage": job.stage,
+        "progress": 1.0 if job.state == "done" else round(progress_of(job.stage), 3),
+        "created_at": job.created_at,
+        "finished_at": job.finished_at,
+        "status_url": status_url,
+        "result_url": f"{status_url}/result" if job.state == "done" else None,
+        "error": {**job.error, "request_id": None} if job.error is not None else None,
+    }
+    if job.meta is not None:
+        body.update({key: job.meta[key] for key in ("seed", "frames", "fps", "format", "model_id")})
+    return body
 
 
-class JobStore:
-    """Bounded in-memory store. Finished jobs live for ttl_s; past max_jobs the oldest finished ones go first,
-    and when every slot holds unfinished work new jobs are refused (429)."""
+class JobService:
+    """Admission, polling and cancellation for the adapters, and this replica's consumer: it claims jobs while
+    the engine is ready, at most `max_batch_size` at a time (so they batch together), and keeps their claims."""
 
-    def __init__(self, ttl_s: float, max_jobs: int, metrics: Metrics):
-        self.ttl_s = ttl_s
-        self.max_jobs = max_jobs
+    def __init__(self, settings: Settings, engine: Engine, metrics: Metrics, store: JobStore | None = None):
+        self.settings = settings
+        self.engine = engine
         self.metrics = metrics
-        self._jobs: OrderedDict[str, Job] = OrderedDict()
-        self._expired: OrderedDict[str, float] = OrderedDict()  # ids of evicted jobs → when (for 410)
+        self.store = store if store is not None else open_store(settings)
+        self.worker = f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(4)}"
+        self._running: dict[str, asyncio.Task] = {}
+        self._wake = asyncio.Event()
+        self._consumer: asyncio.Task | None = None
 
-    def submit(self, run: Callable[[Callable[[str], None]], Awaitable[MotionFile]]) -> Job:
-        """Start run(on_stage) as a job; its ServiceError (or success) is recorded on the job."""
-        self.sweep(room=1)
-        if len(self._jobs) >= self.max_jobs:
-            raise ServiceError(errors.QUEUE_FULL, f"{self.max_jobs} jobs are unfinished; retry later", retry_after_s=5)
-        job = Job(id=secrets.token_urlsafe(24))  # 192 random bits
-        self._jobs[job.id] = job
-        job.task = asyncio.create_task(self._run(job, run), name=f"job-{job.id[:8]}")
-        self._update_gauges()
-        return job
+    # ---- the adapters' side ---------------------------------------------------------------------------------
 
-    async def _run(self, job: Job, run: Callable[[Callable[[str], None]], Awaitable[MotionFile]]) -> None:
+    async def submit(self, owner: str, body: Any, fmt: str) -> JobRecord:
+        """Queue a job durably, or raise 429 (store full or unreachable)."""
+        job = JobRecord(
+            id=secrets.token_urlsafe(24),  # 192 random bits
+            owner=owner,
+            request={"body": body.model_dump(mode="json", exclude_none=True), "format": fmt},
+            created_at=time.time(),
+        )
         try:
-            job.result = await run(job.set_stage)
-            job.state = "done"
-        except ServiceError as exc:
-            job.error = exc
-            job.state = "cancelled" if exc.kind is errors.CANCELLED else "failed"
-        except asyncio.CancelledError:
-            job.state = "cancelled"
-            job.error = ServiceError(errors.CANCELLED, "the job was cancelled")
-        finally:
-            job.finished_at = time.time()
-            job.task = None
-            self._update_gauges()
-
-    def get(self, job_id: str) -> Job:
-        self.sweep()
-        job = self._jobs.get(job_id)
-        if job is not None:
-            return job
-        if job_id in self._expired:
-            raise ServiceError(errors.GONE, f"job {job_id} expired (results are kept {self.ttl_s:g} s)")
-        raise ServiceError(errors.NOT_FOUND, "no such job", [{"loc": ["path", "job_id"], "msg": "unknown job id"}])
-
-    def cancel(self, job_id: str) -> Job:
-        """Cancel a queued or running job (its work is dropped from the engine); finished jobs are deleted."""
-        job = self.get(job_id)
-        if job.task is not None:
-            job.task.cancel("user")
-        else:
-            self._evict(job.id)
+            await asyncio.to_thread(self.store.enqueue, job, self.settings.max_jobs)
+        except StoreFullError as exc:
+            raise ServiceError(errors.QUEUE_FULL, f"{exc}; retry later", retry_after_s=5) from None
+        except Exception as exc:  # the store is down: nothing was promised
+            log.error("job store refused a job: %r", exc)
+            raise ServiceError(
+                errors.NOT_QUEUED, "the job store is unavailable; retry later", retry_after_s=5
+            ) from None
+        self._wake.set()
         return job
 
-    def sweep(self, room: int = 0) -> None:
-        """Evict expired results, then the oldest finished jobs until `room` slots are free."""
-        now = time.time()
-        for job in [j for j in self._jobs.values() if j.finished_at is not None and now - j.finished_at > self.ttl_s]:
-            self._evict(job.id)
-        finished = [j for j in self._jobs.values() if j.finished_at is not None]
-        while len(self._jobs) > self.max_jobs - room and finished:
-            self._evict(finished.pop(0).id)
-        while len(self._expired) > 10 * self.max_jobs:
-            self._expired.popitem(last=False)
+    async def get(self, job_id: str, owner: str) -> JobRecord:
+        """The job, or 404 (unknown, or another key's) / 410 (its result expired)."""
+        job = await asyncio.to_thread(self.store.get, job_id)
+        if job is None or not secrets.compare_digest(job.owner, owner):
+            raise ServiceError(errors.NOT_FOUND, "no such job", [{"loc": ["path", "job_id"], "msg": "unknown job id"}])
+        expired_at = job.expired_at
+        if (
+            expired_at is None
+            and job.finished_at is not None
+            and time.time() > job.finished_at + self.settings.job_ttl_s
+        ):
+            expired_at = job.finished_at + self.settings.job_ttl_s  # the sweep has not caught up yet
+        if expired_at is not None:
+            when = datetime.fromtimestamp(expired_at, UTC).isoformat(timespec="seconds")
+            raise ServiceError(
+                errors.GONE, f"job {job_id} expired at {when} (results are kept {self.settings.job_ttl_s:g} s)"
+            )
+        return job
 
-    def _evict(self, job_id: str) -> None:
-        if self._jobs.pop(job_id, None) is not None:
-            self._expired[job_id] = time.time()
-            self.metrics.jobs_evicted.inc()
-            self._update_gauges()
+    async def result(self, job_id: str, owner: str) -> MotionFile:
+        """The finished job's file; its error when it failed; 409 while it runs."""
+        job = await self.get(job_id, owner)
+        if job.error is not None:
+            raise ServiceError.from_dict(job.error)
+        if job.state != "done" or job.meta is None:
+            raise ServiceError(errors.CONFLICT, f"job {job_id} is {job.state} (stage {job.stage}); poll its status_url")
+        data = await asyncio.to_thread(self.store.result, job_id)
+        if data is None:  # dropped between the two reads
+            raise ServiceError(errors.GONE, f"job {job_id} expired")
+        return MotionFile(data=data, **job.meta)
 
-    def _update_gauges(self) -> None:
-        counts = dict.fromkeys(JOB_STATES, 0)
-        for job in self._jobs.values():
-            counts[job.state] += 1
-        for state, count in counts.items():
-            self.metrics.jobs.labels(state).set(count)
+    async def cancel(self, job_id: str, owner: str) -> JobRecord:
+        """Cancel a queued or running job (on whichever replica runs it); a finished one is deleted."""
+        job = await self.get(job_id, owner)
+        if job_id in self._running:
+            self._running[job_id].cancel("user")
+        cancelled = await asyncio.to_thread(self.store.cancel, job_id)
+        return cancelled or job
 
-    async def close(self) -> None:
-        """Cancel unfinished jobs (shutdown: the store is in memory, results do not survive a restart)."""
-        tasks = [j.task for j in self._jobs.values() if j.task is not None]
+    # ---- this replica's consumer ----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._consumer = asyncio.create_task(self._consume(), name="job-consumer")
+
+    async def _consume(self) -> None:
+        last_sweep = 0.0
+        while True:
+            if time.monotonic() - last_sweep > SWEEP_EVERY_S:
+                last_sweep = time.monotonic()
+                with contextlib.suppress(Exception):  # a store hiccup must not stop the consumer
+                    dropped = await asyncio.to_thread(self.store.sweep)
+                    self.metrics.jobs_evicted.inc(dropped)
+                    counts = await asyncio.to_thread(self.store.counts)
+                    for state in JOB_STATES:
+                        self.metrics.jobs.labels(state).set(counts.get(state, 0))
+            job = None
+            if self.engine.ready and len(self._running) < self.settings.max_batch_size:
+                try:
+                    job = await asyncio.to_thread(self.store.claim, self.worker, self.settings.job_visibility_s)
+                except Exception as exc:
+                    log.error("job store: claim failed: %r", exc)
+            if job is None:
+                self._wake.clear()
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._wake.wait(), IDLE_POLL_S)
+                continue
+            self._running[job.id] = asyncio.create_task(self._run(job), name=f"job-{job.id[:8]}")
+
+    async def _run(self, job: JobRecord) -> None:
+        """Run one claimed job to its stored outcome (or give it back to the queue)."""
+        stop = asyncio.Event()
+        keeper = asyncio.create_task(self._keep(job, stop))  # job.stage below is written by the keeper
+        data: bytes | None = None
+        try:
+            body = parse_body(job.request["body"])
+            motion = await generate_file(
+                self.engine, body, job.request["format"], on_stage=lambda stage: setattr(job, "stage", stage)
+            )
+            if len(motion.data) > self.settings.max_result_bytes:
+                raise ServiceError(errors.INVALID_REQUEST, f"the file exceeds {self.settings.max_result_bytes} bytes")
+            job.state, job.meta, data = "done", {k: v for k, v in asdict(motion).items() if k != "data"}, motion.data
+        except ServiceError as exc:
+            if exc.kind in REQUEUE_KINDS:
+                await self._give_back(job, stop, keeper)
+                return
+            job.state = "cancelled" if exc.kind is errors.CANCELLED else "failed"
+            job.error = exc.as_dict()
+        except asyncio.CancelledError as exc:
+            if not (exc.args and exc.args[0] == "user"):  # shutdown: another replica (or our restart) runs it
+                await self._give_back(job, stop, keeper)
+                return
+            job.state, job.error = "cancelled", ServiceError(errors.CANCELLED, "the job was cancelled").as_dict()
+        except Exception:
+            log.exception("job %s failed unexpectedly", job.id)
+            job.state, job.error = "failed", ServiceError(errors.INTERNAL, "internal server error").as_dict()
+        stop.set()
+        await keeper
+        job.finished_at = time.time()
+        try:
+            await asyncio.to_thread(self.store.finish, job, data)
+        finally:
+            self._running.pop(job.id, None)
+
+    async def _keep(self, job: JobRecord, stop: asyncio.Event) -> None:
+        """Renew the claim, record the stage and notice a DELETE made on another replica, every KEEP_EVERY_S."""
+        while not stop.is_set():
+            try:
+                wanted = await asyncio.to_thread(self.store.keep, job.id, self.worker, job.stage)
+            except Exception as exc:
+                log.warning("job store: could not renew job %s: %r", job.id, exc)
+                wanted = True
+            if not wanted and job.id in self._running:
+                self._running[job.id].cancel("user")
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), KEEP_EVERY_S)
+
+    async def _give_back(self, job: JobRecord, stop: asyncio.Event, keeper: asyncio.Task) -> None:
+        stop.set()
+        await keeper
+        self._running.pop(job.id, None)
+        with contextlib.suppress(Exception):  # if the store is down the visibility timeout gives it back
+            await asyncio.to_thread(self.store.release, job.id)
+
+    async def close(self, grace_s: float = 0.0) -> None:
+        """Stop claiming; let running jobs finish within grace_s, give the rest back to the queue."""
+        if self._consumer is not None:
+            self._consumer.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._consumer
+        tasks = list(self._running.values())
+        if tasks and grace_s > 0:
+            await asyncio.wait(tasks, timeout=grace_s)
         for task in tasks:
             task.cancel("shutdown")
         for task in tasks:
             with contextlib.suppress(asyncio.CancelledError):
                 await task
+        await asyncio.to_thread(self.store.close)

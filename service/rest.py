@@ -27,7 +27,7 @@ from omniskel.model.skeleton import preset_descriptions, presets, skeleton_json_
 
 from . import errors
 from .errors import ErrorResponse, ServiceError, invalid_request
-from .jobs import PROGRESS_STAGES
+from .jobs import PROGRESS_STAGES, job_status
 from .request_to_file import GenerateBody, generate_file, negotiate_format
 from .runtime import Runtime, request_id
 from .settings import PROBE_PATHS
@@ -305,12 +305,17 @@ def create_app(runtime: Runtime) -> FastAPI:
         dependencies=[*auth, Depends(require_json)],
         tags=["jobs"],
     )
-    async def create_job(request: Request, body: GenerateBody, accept: str | None = Header(None)) -> JSONResponse:
+    async def create_job(
+        request: Request,
+        body: GenerateBody,
+        accept: str | None = Header(None),
+        authorization: str | None = Header(None, include_in_schema=False),
+    ) -> JSONResponse:
         fmt = negotiate_format(body.format, accept)
         if not engine.ready:  # refuse now rather than accept a job that fails at once
             kind = errors.DRAINING if engine.state in ("draining", "stopped") else errors.NOT_READY
             raise ServiceError(kind, f"not accepting requests: {engine.state_reason}")
-        job = runtime.jobs.submit(lambda on_stage: generate_file(engine, body, fmt, on_stage=on_stage))
+        job = await runtime.jobs.submit(runtime.owner_of(authorization), body, fmt)
         url = status_url(job.id)
         return JSONResponse({"id": job.id, "status_url": url}, status_code=202, headers={"Location": url})
 
@@ -321,8 +326,8 @@ def create_app(runtime: Runtime) -> FastAPI:
         dependencies=auth,
         tags=["jobs"],
     )
-    async def job_status(request: Request, job_id: str) -> dict:
-        return runtime.jobs.get(job_id).status(status_url(job_id))
+    async def get_job(job_id: str, authorization: str | None = Header(None, include_in_schema=False)) -> dict:
+        return job_status(await runtime.jobs.get(job_id, runtime.owner_of(authorization)), status_url(job_id))
 
     @app.get(
         "/v1/jobs/{job_id}/result",
@@ -331,14 +336,12 @@ def create_app(runtime: Runtime) -> FastAPI:
         dependencies=auth,
         tags=["jobs"],
     )
-    async def job_result(request: Request, job_id: str) -> Response:
-        job = runtime.jobs.get(job_id)
-        if job.result is not None:
-            request.scope["state"]["format"] = job.result.format
-            return file_response(job.result)
-        if job.error is not None:
-            raise job.error
-        raise ServiceError(errors.CONFLICT, f"job {job_id} is {job.state} (stage {job.stage}); poll its status_url")
+    async def job_result(
+        request: Request, job_id: str, authorization: str | None = Header(None, include_in_schema=False)
+    ) -> Response:
+        motion = await runtime.jobs.result(job_id, runtime.owner_of(authorization))
+        request.scope["state"]["format"] = motion.format
+        return file_response(motion)
 
     @app.delete(
         "/v1/jobs/{job_id}",
@@ -347,10 +350,9 @@ def create_app(runtime: Runtime) -> FastAPI:
         dependencies=auth,
         tags=["jobs"],
     )
-    async def cancel_job(request: Request, job_id: str) -> dict:
-        job = runtime.jobs.cancel(job_id)
-        await asyncio.sleep(0)  # let the cancellation land before reporting
-        return job.status(status_url(job_id))
+    async def cancel_job(job_id: str, authorization: str | None = Header(None, include_in_schema=False)) -> dict:
+        job = await runtime.jobs.cancel(job_id, runtime.owner_of(authorization))
+        return job_status(job, status_url(job_id))
 
     # ---- catalogue -------------------------------------------------------------------------------------------
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import hmac
 import re
 import uuid
@@ -11,7 +12,7 @@ from pathlib import Path
 from omniskel import __version__
 
 from .engine import Engine
-from .jobs import JobStore
+from .jobs import JobService
 from .metrics import Metrics
 from .settings import Settings
 
@@ -23,7 +24,7 @@ class Runtime:
     settings: Settings
     metrics: Metrics
     engine: Engine
-    jobs: JobStore
+    jobs: JobService
     api_keys: list[str] = field(default_factory=list)
     bundle_path: Path | None = None
 
@@ -33,7 +34,7 @@ class Runtime:
             settings=settings,
             metrics=metrics,
             engine=engine,
-            jobs=JobStore(settings.job_ttl_s, settings.max_jobs, metrics),
+            jobs=JobService(settings, engine, metrics),
             api_keys=settings.all_api_keys(),
             bundle_path=bundle_path,
         )
@@ -48,6 +49,14 @@ class Runtime:
         for key in self.api_keys:
             ok |= hmac.compare_digest(presented, key.encode())
         return ok and bool(presented)
+
+    @staticmethod
+    def owner_of(authorization: str | None) -> str:
+        """Who a job belongs to: a digest of the bearer key ("" without one), so the store never holds keys."""
+        scheme, _, token = (authorization or "").strip().partition(" ")
+        if scheme.lower() != "bearer" or not token.strip():
+            return ""
+        return hashlib.sha256(token.strip().encode()).hexdigest()[:32]
 
     def model_info(self) -> dict:
         """Bundle id and the model card's first paragraph and licence line (GET /v1/models)."""

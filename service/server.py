@@ -92,6 +92,7 @@ class OmniskelServer:
         self.started.set()
 
         start_task = asyncio.create_task(self.engine.start(), name="engine-start")
+        self.runtime.jobs.start()
         stop_task = asyncio.create_task(self._stop.wait())
         exit_code = 0
         await asyncio.wait({start_task, stop_task, http_task}, return_when=asyncio.FIRST_COMPLETED)
@@ -107,9 +108,11 @@ class OmniskelServer:
         self.engine.begin_drain()
         if not start_task.done():
             start_task.cancel()
+        drain_started = asyncio.get_running_loop().time()
         idle = await self.engine.wait_idle(s.drain_timeout_s)
         log.info("drain %s", "complete" if idle else f"timed out after {s.drain_timeout_s:g} s; failing the rest")
-        await self.runtime.jobs.close()
+        # running jobs may store their results in the time left; the rest go back to the store's queue
+        await self.runtime.jobs.close(max(0.0, s.drain_timeout_s - (asyncio.get_running_loop().time() - drain_started)))
         await self.engine.close()
         http.should_exit = True
         await grpc_server.stop(grace=1.0)

@@ -85,7 +85,22 @@ class Settings(BaseSettings):
     # HTTP limits and jobs
     max_body_bytes: int = Field(64 * 1024, ge=1024, description="Larger request bodies get 413.")
     job_ttl_s: float = Field(600.0, gt=0, description="How long finished async job results are kept.")
-    max_jobs: int = Field(1000, ge=1, description="Bound on the job store (oldest finished jobs go first).")
+    max_jobs: int = Field(1000, ge=1, description="Unfinished jobs the store holds; beyond that new jobs get 429.")
+    job_visibility_s: float = Field(
+        60.0, gt=0, description="A job claimed by a replica that stopped renewing it for this long is run again."
+    )
+    max_result_bytes: int = Field(64 * 1024 * 1024, ge=1, description="A job whose file is larger fails.")
+    max_total_result_bytes: int = Field(
+        1024 * 1024 * 1024, ge=1, description="Total size of stored results; past it the oldest are dropped (410)."
+    )
+
+    # the job store
+    store: str = Field(
+        "sqlite", description="Where jobs live: sqlite (a file in data_dir) or a redis://host:port/db URL (replicas)."
+    )
+    data_dir: Path = Field(
+        Path.home() / ".local" / "share" / "omniskel", description="The service's files (the SQLite job store)."
+    )
 
     # security
     api_keys: Annotated[list[str], NoDecode] = Field(

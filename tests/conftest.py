@@ -1,6 +1,8 @@
 """Shared fixtures. The tiny dataset is built from a dozen real corpus clips by the same code as the full
 build (`omniskel data build`), once per test session."""
 
+import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -30,6 +32,19 @@ TINY_CLIPS = [
     "dataset-1_bow_sad_001.bvh",
     "dataset-1_walk_normal_001.bvh",
 ]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def service_data_dir(tmp_path_factory) -> Iterator[Path]:
+    """Servers started by tests (in process or as subprocesses) keep their job store in a fresh directory."""
+    path = tmp_path_factory.mktemp("omniskel-data")
+    previous = os.environ.get("OMNISKEL_DATA_DIR")
+    os.environ["OMNISKEL_DATA_DIR"] = str(path)
+    yield path
+    if previous is None:
+        os.environ.pop("OMNISKEL_DATA_DIR", None)
+    else:
+        os.environ["OMNISKEL_DATA_DIR"] = previous
 
 
 @pytest.fixture(scope="session")

@@ -62,12 +62,19 @@ def tiny_pipeline(tiny_bundle) -> Pipeline:
 
 
 @pytest.fixture
-def start_server():
+def start_server(tmp_path):
     """start_server(pipeline=None, bundle_path=None, **settings) → a ready RunningServer (stopped afterwards)."""
     running: list[RunningServer] = []
 
     def start(pipeline=None, bundle_path=None, ready=True, **knobs) -> RunningServer:
-        knobs = {"host": "127.0.0.1", "http_port": 0, "grpc_port": 0, "log_level": "warning", **knobs}
+        knobs = {
+            "host": "127.0.0.1",
+            "http_port": 0,
+            "grpc_port": 0,
+            "log_level": "warning",
+            "data_dir": tmp_path,
+            **knobs,
+        }
         server = RunningServer(Settings(**knobs), pipeline=pipeline, bundle_path=bundle_path)
         running.append(server)
         if ready:
@@ -80,10 +87,13 @@ def start_server():
 
 
 @pytest.fixture(scope="module")
-def tiny_server(tiny_bundle, tiny_pipeline):
-    """One shared server on the tiny random bundle, default knobs (warm-up on)."""
+def tiny_server(tiny_bundle, tiny_pipeline, tmp_path_factory):
+    """One shared server on the tiny random bundle, default knobs (warm-up on), its job store in a fresh dir."""
+    data_dir = tmp_path_factory.mktemp("data")
     server = RunningServer(
-        Settings(host="127.0.0.1", http_port=0, grpc_port=0, log_level="warning", bundle=tiny_bundle),
+        Settings(
+            host="127.0.0.1", http_port=0, grpc_port=0, log_level="warning", bundle=tiny_bundle, data_dir=data_dir
+        ),
         pipeline=tiny_pipeline,
         bundle_path=tiny_bundle,
     )

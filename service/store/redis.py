@@ -1,0 +1,194 @@
+"""The shared job store: Redis. Each job is a hash (`omniskel:job:<id>`, one field per record field so replicas
+update fields without read-modify-write); the work queue is a stream with a consumer group: a claim is a
+delivery, `keep` re-claims the entry to reset its idle time, `finish` acknowledges and deletes it, and an entry
+idle longer than the visibility timeout (its replica died) is taken over with XAUTOCLAIM. Results are strings
+(`omniskel:result:<id>`) indexed by finish time in a sorted set, with their total size in a counter."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import redis
+
+from . import CANCELLED_ERROR, FINISHED, JobRecord, Limits, StoreFullError
+
+PREFIX = "omniskel:"
+QUEUE = PREFIX + "queue"  # stream of {"id": job id}; its length is the number of unfinished jobs
+GROUP = "workers"
+RESULTS = PREFIX + "results"  # sorted set: job id → finished_at, for jobs whose result is stored
+RESULT_BYTES = PREFIX + "result_bytes"
+RIG_PREFIX = PREFIX + "rig:"  # registered rigs (issue 22)
+JSON_FIELDS = ("request", "finished_at", "expired_at", "meta", "error")
+
+
+def _job_key(job_id: str) -> str:
+    return f"{PREFIX}job:{job_id}"
+
+
+def _result_key(job_id: str) -> str:
+    return f"{PREFIX}result:{job_id}"
+
+
+def _record(job_id: str, fields: dict[str, str]) -> JobRecord:
+    return JobRecord(
+        id=job_id,
+        owner=fields["owner"],
+        created_at=float(fields["created_at"]),
+        state=fields["state"],
+        stage=fields["stage"],
+        cancel_requested=fields.get("cancel_requested") == "1",
+        attempts=int(fields.get("attempts", 0)),
+        **{name: json.loads(fields[name]) for name in JSON_FIELDS if name in fields},
+    )
+
+
+class RedisStore:
+    def __init__(self, url: str, limits: Limits):
+        self.limits = limits
+        self.r = redis.Redis.from_url(url, decode_responses=True, socket_timeout=10, health_check_interval=30)
+        self.raw = redis.Redis.from_url(url, socket_timeout=30)  # result files are bytes
+        try:
+            self.r.xgroup_create(QUEUE, GROUP, id="0", mkstream=True)
+        except redis.ResponseError as exc:
+            if "BUSYGROUP" not in str(exc):
+                raise
+
+    def enqueue(self, job: JobRecord, max_unfinished: int) -> None:
+        if self.r.xlen(QUEUE) >= max_unfinished:
+            raise StoreFullError(f"{max_unfinished} jobs are unfinished")
+        fields = {
+            "owner": job.owner,
+            "request": json.dumps(job.request),
+            "created_at": repr(job.created_at),
+            "state": job.state,
+            "stage": job.stage,
+        }
+        pipe = self.r.pipeline()  # MULTI/EXEC: the job and its queue entry appear together
+        pipe.hset(_job_key(job.id), mapping=fields)
+        pipe.xadd(QUEUE, {"id": job.id})
+        _, entry = pipe.execute()
+        self.r.hset(_job_key(job.id), "entry", entry)
+
+    def claim(self, worker: str, visibility_s: float) -> JobRecord | None:
+        while True:
+            _, stale, _ = self.r.xautoclaim(QUEUE, GROUP, worker, int(visibility_s * 1000), "0-0", count=1)
+            entries = stale or [
+                e for _, batch in self.r.xreadgroup(GROUP, worker, {QUEUE: ">"}, count=1) for e in batch
+            ]
+            if not entries:
+                return None
+            entry, data = entries[0]
+            key = _job_key(data["id"])
+            fields = self.r.hgetall(key)
+            if not fields or fields["state"] in FINISHED:  # finished or cancelled while queued
+                self._ack(entry)
+                continue
+            if fields.get("cancel_requested") == "1":  # cancelled while its replica died with it
+                self._settle_cancelled(data["id"], entry)
+                continue
+            self.r.hset(key, mapping={"entry": entry, "claimed_by": worker})
+            self.r.hincrby(key, "attempts", 1)
+            return _record(data["id"], self.r.hgetall(key))
+
+    def _ack(self, entry: str) -> None:
+        pipe = self.r.pipeline()
+        pipe.xack(QUEUE, GROUP, entry)
+        pipe.xdel(QUEUE, entry)
+        pipe.execute()
+
+    def _settle_cancelled(self, job_id: str, entry: str) -> None:
+        fields = {"state": "cancelled", "finished_at": json.dumps(time.time()), "error": json.dumps(CANCELLED_ERROR)}
+        self.r.hset(_job_key(job_id), mapping=fields)
+        self.r.expire(_job_key(job_id), int(self.limits.ttl_s + self.limits.tombstone_s))
+        self._ack(entry)
+
+    def keep(self, job_id: str, worker: str, stage: str) -> bool:
+        key = _job_key(job_id)
+        entry, cancel = self.r.hmget(key, "entry", "cancel_requested")
+        if entry is None:
+            return False
+        self.r.xclaim(QUEUE, GROUP, worker, 0, [entry], justid=True)  # resets the entry's idle time
+        self.r.hset(key, mapping={"state": "running", "stage": stage})
+        return cancel != "1"
+
+    def finish(self, job: JobRecord, result: bytes | None) -> None:
+        key = _job_key(job.id)
+        fields = {"state": job.state, "stage": job.stage, "finished_at": json.dumps(job.finished_at)}
+        fields.update({name: json.dumps(getattr(job, name)) for name in ("meta", "error")})
+        keep_s = int(self.limits.ttl_s + self.limits.tombstone_s)
+        if result is not None:
+            self.raw.set(_result_key(job.id), result, ex=int(self.limits.ttl_s) + 60)  # the sweep drops it first
+            fields["result_bytes"] = str(len(result))
+            if self.r.zadd(RESULTS, {job.id: job.finished_at}):  # counted once, also when a job ran twice
+                self.r.incrby(RESULT_BYTES, len(result))
+        pipe = self.r.pipeline()
+        pipe.hset(key, mapping=fields)
+        pipe.hdel(key, "claimed_by")
+        pipe.expire(key, keep_s)
+        pipe.execute()
+        entry = self.r.hget(key, "entry")
+        if entry is not None:
+            self._ack(entry)
+
+    def release(self, job_id: str) -> None:
+        key = _job_key(job_id)
+        entry = self.r.hget(key, "entry")
+        new_entry = self.r.xadd(QUEUE, {"id": job_id})
+        self.r.hset(key, "entry", new_entry)
+        self.r.hdel(key, "claimed_by")
+        if entry is not None:
+            self._ack(entry)
+
+    def get(self, job_id: str) -> JobRecord | None:
+        fields = self.r.hgetall(_job_key(job_id))
+        return _record(job_id, fields) if fields else None
+
+    def result(self, job_id: str) -> bytes | None:
+        return self.raw.get(_result_key(job_id))
+
+    def cancel(self, job_id: str) -> JobRecord | None:
+        record = self.get(job_id)
+        if record is None or record.expired_at is not None:
+            return record
+        if record.state in FINISHED:
+            self._expire(job_id, time.time())
+            return record
+        fields = self.r.hmget(_job_key(job_id), "claimed_by", "entry")
+        if record.state == "queued" and fields[0] is None:
+            self._settle_cancelled(job_id, fields[1])
+        else:
+            self.r.hset(_job_key(job_id), "cancel_requested", "1")
+        return self.get(job_id)
+
+    def _expire(self, job_id: str, now: float) -> None:
+        """Drop one result (its size leaves the counter exactly once, whichever replica gets here first)."""
+        key = _job_key(job_id)
+        if self.r.zrem(RESULTS, job_id):
+            self.r.decrby(RESULT_BYTES, int(self.r.hget(key, "result_bytes") or 0))
+            self.raw.delete(_result_key(job_id))
+        if self.r.exists(key):
+            self.r.hset(key, "expired_at", json.dumps(now))
+
+    def sweep(self) -> int:
+        now = time.time()
+        old = self.r.zrangebyscore(RESULTS, "-inf", now - self.limits.ttl_s)
+        for job_id in old:
+            self._expire(job_id, now)
+        dropped = len(old)
+        while int(self.r.get(RESULT_BYTES) or 0) > self.limits.max_total_result_bytes:
+            oldest = self.r.zrange(RESULTS, 0, 0)
+            if not oldest:
+                break
+            self._expire(oldest[0], now)
+            dropped += 1
+        return dropped
+
+    def counts(self) -> dict[str, int]:
+        unfinished = self.r.xlen(QUEUE)
+        running = self.r.xpending(QUEUE, GROUP)["pending"]
+        return {"queued": unfinished - running, "running": running, "done": self.r.zcard(RESULTS)}
+
+    def close(self) -> None:
+        self.r.close()
+        self.raw.close()
