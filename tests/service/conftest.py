@@ -4,12 +4,21 @@ event loop (uvicorn + grpc.aio), talked to with real clients."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
+import redis
 
 from omniskel.model.bundle import make_random_bundle
 from omniskel.model.pipeline import Pipeline
@@ -100,3 +109,100 @@ def tiny_server(tiny_bundle, tiny_pipeline, tmp_path_factory):
     server.wait_ready()
     yield server
     server.stop()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def redis_url(tmp_path_factory) -> Iterator[str]:
+    """A real redis-server of our own on a free loopback port (CI installs the Debian package, see .ci/run)."""
+    binary = shutil.which("redis-server")
+    if binary is None:
+        if os.environ.get("CI"):
+            pytest.fail("redis-server is not installed (.ci/run installs it)")
+        pytest.skip("redis-server is not installed (apt-get install redis-server); CI runs these tests")
+    port, workdir = free_port(), tmp_path_factory.mktemp("redis")
+    proc = subprocess.Popen(
+        [binary, "--port", str(port), "--bind", "127.0.0.1", "--dir", str(workdir), "--save", "", "--appendonly", "no"],
+        stdout=subprocess.DEVNULL,
+    )
+    client = redis.Redis(port=port)
+    try:
+        for _ in range(200):
+            with contextlib.suppress(redis.ConnectionError):
+                if client.ping():
+                    break
+            time.sleep(0.02)
+        yield f"redis://127.0.0.1:{port}/0"
+    finally:
+        client.close()
+        proc.terminate()
+        proc.wait(10)
+
+
+# A replica as its own process: the tiny bundle behind SlowPipeline (SLOW_STAGE_S seconds per stage), every
+# other knob from the OMNISKEL_* environment.
+REPLICA = """
+import os, sys
+from omniskel.model.pipeline import Pipeline
+from omniskel.service.server import run
+from omniskel.service.settings import Settings
+from svc_fakes import SlowPipeline
+
+slow = SlowPipeline(Pipeline.from_bundle(sys.argv[1], device="cpu"), stage_s=float(os.environ["SLOW_STAGE_S"]))
+raise SystemExit(run(Settings(), pipeline=slow))
+"""
+
+
+class Replica:
+    """One server process (`REPLICA`) on its own ports; `env` sets its OMNISKEL_* knobs."""
+
+    def __init__(self, bundle: Path, script: Path, stage_s: float = 0.0, **env: str):
+        self.http_port, grpc_port = free_port(), free_port()
+        knobs = {"HOST": "127.0.0.1", "HTTP_PORT": str(self.http_port), "GRPC_PORT": str(grpc_port)}
+        knobs.update({"WARMUP": "false", "MAX_WAIT_MS": "0", "LOG_LEVEL": "warning", **env})
+        process_env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent), "SLOW_STAGE_S": str(stage_s)}
+        process_env.update({f"OMNISKEL_{k}": v for k, v in knobs.items()})
+        self.url = f"http://127.0.0.1:{self.http_port}"
+        self.proc = subprocess.Popen([sys.executable, str(script), str(bundle)], env=process_env)
+
+    def client(self) -> httpx.Client:
+        return httpx.Client(base_url=self.url, timeout=30)
+
+    def wait_ready(self, timeout: float = 90) -> Replica:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"replica exited with {self.proc.returncode}")
+            with contextlib.suppress(httpx.HTTPError):
+                if httpx.get(self.url + "/readyz", timeout=1).status_code == 200:
+                    return self
+            time.sleep(0.1)
+        raise RuntimeError("replica never became ready")
+
+    def stop(self, sig: int = signal.SIGTERM) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        return self.proc.wait(60)
+
+
+@pytest.fixture
+def start_replica(tiny_bundle, tmp_path):
+    """start_replica(stage_s=0, **OMNISKEL_knobs) → a Replica process (killed afterwards if still running)."""
+    script = tmp_path / "replica.py"
+    script.write_text(REPLICA)
+    started: list[Replica] = []
+
+    def start(stage_s: float = 0.0, **env: str) -> Replica:
+        started.append(Replica(tiny_bundle, script, stage_s, **env))
+        return started[-1]
+
+    yield start
+    for replica in started:
+        if replica.proc.poll() is None:
+            replica.proc.kill()
+            replica.proc.wait(10)
