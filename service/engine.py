@@ -65,6 +65,12 @@ def _is_oom(exc: BaseException) -> bool:
     return isinstance(exc, (torch.OutOfMemoryError, MemoryError))
 
 
+def _is_device_error(exc: BaseException) -> bool:
+    """A CUDA error (torch raises AcceleratorError, older builds a RuntimeError naming it): once sticky, every
+    later call on the device fails too, so only a new process recovers."""
+    return type(exc).__name__ == "AcceleratorError" or "CUDA error" in str(exc)
+
+
 @dataclass(eq=False)
 class Work:
     """One admitted request on its way through the queue and a batch."""
@@ -84,7 +90,8 @@ class Work:
 
 class Engine:
     """Owns the pipeline, the queue and the worker thread. States: loading → warming → ready → draining → stopped
-    (or failed, when loading failed or out-of-memory repeats)."""
+    (or failed, when loading failed or out-of-memory or device errors repeat: the server then exits non-zero).
+    `heartbeat` is the last time the worker made progress (a batch started or finished, a stage began)."""
 
     def __init__(self, settings: Settings, metrics: Metrics, pipeline: PipelineLike | None = None):
         self.settings = settings
@@ -103,7 +110,9 @@ class Engine:
         self._listeners: list[Callable[[str], None]] = []
         self._batch_seconds = 1.0  # running mean of one batch's wall time, for Retry-After
         self._single_ooms = 0
+        self._device_errors = 0
         self._exporting = 0
+        self.heartbeat = time.monotonic()
 
     # ---- lifecycle -------------------------------------------------------------------------------------------
 
@@ -114,6 +123,16 @@ class Engine:
     @property
     def model_id(self) -> str | None:
         return self.pipeline.model_id if self.pipeline is not None else None
+
+    def stalled_s(self) -> float:
+        """How long queued or running work has waited for the worker to progress (0 when there is none)."""
+        if self._running:
+            since = self.heartbeat
+        elif self._queue:
+            since = max(self.heartbeat, self._queue[0].enqueued_at)
+        else:
+            return 0.0
+        return time.monotonic() - since
 
     def on_state_change(self, callback: Callable[[str], None]) -> None:
         """callback(state) runs on the loop at every state change (the gRPC health service listens)."""
@@ -340,7 +359,9 @@ class Engine:
         self.metrics.inflight.set(len(batch))
         self.metrics.batch_size.observe(len(batch))
         self.metrics.batch_frames.observe(sum(w.frames for w in batch))
+        self.heartbeat = now
         results = await self._loop.run_in_executor(self._executor, self._generate_split, batch)
+        self.heartbeat = time.monotonic()
         elapsed = time.monotonic() - now
         self._batch_seconds = 0.8 * self._batch_seconds + 0.2 * elapsed
         stage_times = next((r.timings for r in results if isinstance(r, GenerationResult)), {})
@@ -359,6 +380,7 @@ class Engine:
         loop = self._loop
 
         def on_stage(name: str) -> None:
+            self.heartbeat = time.monotonic()
             for work in batch:
                 if work.on_stage is not None and work.cancel_reason is None:
                     loop.call_soon_threadsafe(work.on_stage, name)
@@ -394,7 +416,7 @@ class Engine:
 
     def _settle(self, work: Work, result: GenerationResult | Exception) -> None:
         if isinstance(result, GenerationResult):
-            self._single_ooms = 0
+            self._single_ooms = self._device_errors = 0
             self.metrics.generated_frames.inc(result.frames)
             if not work.future.done():
                 work.future.set_result(result)
@@ -415,6 +437,10 @@ class Engine:
         else:
             log.error("generation failed", exc_info=result)
             error = ServiceError(errors.INTERNAL, f"generation failed: {type(result).__name__}")
+            if _is_device_error(result):
+                self._device_errors += 1
+                if self._device_errors >= self.settings.device_errors_fatal_after and self.state == "ready":
+                    self._set_state("failed", f"{self._device_errors} consecutive device errors: {result}")
         self._fail(work, error)
 
     @staticmethod

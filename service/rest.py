@@ -394,8 +394,12 @@ def create_app(runtime: Runtime) -> FastAPI:
 
     # ---- health and metrics (always open) ---------------------------------------------------------------------
 
-    async def live() -> dict:
-        return {"status": "alive"}
+    async def live(request: Request) -> dict | JSONResponse:
+        stalled = engine.stalled_s()
+        if stalled <= settings.worker_stall_s:
+            return {"status": "alive"}
+        stuck = ServiceError(errors.NOT_READY, f"the worker has made no progress on queued work for {stalled:.0f} s")
+        return _error_response(stuck, rid_of(request))
 
     async def ready(request: Request) -> JSONResponse:
         if engine.ready:
@@ -407,7 +411,9 @@ def create_app(runtime: Runtime) -> FastAPI:
         return Response(runtime.metrics.render(), media_type=runtime.metrics.content_type)
 
     for key in ("liveness", "oip_liveness"):
-        app.add_api_route(PROBE_PATHS[key], live, methods=["GET"], response_model=Health, tags=["health"])
+        app.add_api_route(
+            PROBE_PATHS[key], live, methods=["GET"], response_model=Health, responses=_err(503), tags=["health"]
+        )
     for key in ("readiness", "oip_readiness"):
         app.add_api_route(
             PROBE_PATHS[key], ready, methods=["GET"], response_model=Health, responses=_err(503), tags=["health"]

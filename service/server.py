@@ -63,7 +63,8 @@ class OmniskelServer:
             self._loop.call_soon_threadsafe(self._stop.set)
 
     async def serve(self) -> int:
-        """Run until stopped. 0 after a clean drain, 1 when the model failed to load or a server died."""
+        """Run until stopped. 0 after a clean drain, 1 when the model failed to load, the engine failed (repeated
+        out-of-memory or device errors) or a server died."""
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
         s = self.settings
@@ -91,6 +92,7 @@ class OmniskelServer:
         log.info("omniskel serving REST on %s:%d and gRPC on %s:%d", s.host, self.http_port, s.host, self.grpc_port)
         self.started.set()
 
+        self.engine.on_state_change(lambda state: self._stop.set() if state == "failed" else None)
         start_task = asyncio.create_task(self.engine.start(), name="engine-start")
         self.runtime.jobs.start()
         stop_task = asyncio.create_task(self._stop.wait())
@@ -101,6 +103,9 @@ class OmniskelServer:
             exit_code = 1
         elif not stop_task.done():
             await asyncio.wait({stop_task, http_task}, return_when=asyncio.FIRST_COMPLETED)
+        if exit_code == 0 and self.engine.state == "failed":  # repeated OOM, a sticky device error: a new process
+            log.error("engine failed: %s; exiting so the process is restarted", self.engine.state_reason)
+            exit_code = 1
         if http_task.done():
             exit_code = 1
 

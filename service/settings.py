@@ -80,7 +80,15 @@ class Settings(BaseSettings):
     )
     default_deadline_s: float = Field(60.0, gt=0, description="Server deadline; a request may only shorten it.")
     drain_timeout_s: float = Field(30.0, ge=0, description="On SIGTERM, how long in-flight work may finish.")
-    oom_unready_after: int = Field(3, ge=1, description="Consecutive out-of-memory single requests → not ready.")
+    oom_unready_after: int = Field(
+        3, ge=1, description="Consecutive out-of-memory single requests → failed: not ready, the process exits 1."
+    )
+    device_errors_fatal_after: int = Field(
+        2, ge=1, description="Consecutive requests failed by a CUDA error → failed: not ready, the process exits 1."
+    )
+    worker_stall_s: float = Field(
+        120.0, gt=0, description="Liveness fails when queued work has seen no worker progress for this long."
+    )
 
     # HTTP limits and jobs
     max_body_bytes: int = Field(64 * 1024, ge=1024, description="Larger request bodies get 413.")
