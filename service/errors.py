@@ -42,6 +42,7 @@ METHOD_NOT_ALLOWED = ErrorKind("method_not_allowed", 405, grpc.StatusCode.UNIMPL
 GONE = ErrorKind("gone", 410, grpc.StatusCode.NOT_FOUND)
 CONFLICT = ErrorKind("conflict", 409, grpc.StatusCode.FAILED_PRECONDITION)
 QUEUE_FULL = ErrorKind("queue_full", 429, grpc.StatusCode.RESOURCE_EXHAUSTED)
+QUOTA_EXCEEDED = ErrorKind("quota_exceeded", 429, grpc.StatusCode.RESOURCE_EXHAUSTED)  # one key's share is used up
 NOT_READY = ErrorKind("not_ready", 503, grpc.StatusCode.UNAVAILABLE)
 DRAINING = ErrorKind("draining", 503, grpc.StatusCode.UNAVAILABLE)
 OUT_OF_MEMORY = ErrorKind("out_of_memory", 503, grpc.StatusCode.UNAVAILABLE)

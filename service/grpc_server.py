@@ -107,7 +107,10 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
             call.rid = self._begin(context)
             call.body = parse_body(request_to_body(request))
             call.fmt = call.body.format or DEFAULT_FORMAT
-            yield call
+            with self.runtime.quota(
+                self.runtime.owner_of(dict(context.invocation_metadata() or ()).get("authorization"))
+            ):
+                yield call
         except ServiceError as exc:
             code = exc.kind.grpc_status
             await context.abort_with_status(exc.grpc_status(call.rid))
@@ -185,8 +188,8 @@ class HealthBridge:
         asyncio.get_running_loop().create_task(self.set_ready(state == "ready"))
 
 
-async def create_server(runtime: Runtime) -> tuple[grpc.aio.Server, int]:
-    """Build and start the gRPC server on settings.host:grpc_port; returns it and the bound port."""
+async def create_server(runtime: Runtime, host: str) -> tuple[grpc.aio.Server, int]:
+    """Build and start the gRPC server on host:grpc_port; returns it and the bound port."""
     settings = runtime.settings
     limit = max(settings.max_body_bytes, 4096)
     server = grpc.aio.server(options=[("grpc.max_receive_message_length", limit), ("grpc.so_reuseport", 0)])
@@ -200,6 +203,6 @@ async def create_server(runtime: Runtime) -> tuple[grpc.aio.Server, int]:
     if settings.grpc_reflection:
         names = (SERVICE_NAME, health_pb2.DESCRIPTOR.services_by_name["Health"].full_name, reflection.SERVICE_NAME)
         reflection.enable_server_reflection(names, server)
-    port = server.add_insecure_port(f"{settings.host}:{settings.grpc_port}")
+    port = server.add_insecure_port(f"{host}:{settings.grpc_port}")
     await server.start()
     return server, port

@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import os
 import secrets
 import socket
@@ -24,7 +25,7 @@ from .errors import ServiceError
 from .metrics import Metrics
 from .request_to_file import generate_file, parse_body
 from .settings import Settings
-from .store import JobRecord, JobStore, StoreFullError, open_store
+from .store import JobRecord, JobStore, OwnerQuotaError, StoreFullError, open_store
 
 log = logging.getLogger("omniskel.jobs")
 
@@ -85,8 +86,14 @@ class JobService:
             request={"body": body.model_dump(mode="json", exclude_none=True), "format": fmt},
             created_at=time.time(),
         )
+        s = self.settings
+        per_owner = math.ceil(s.max_queue_share * s.max_jobs) if s.auth_enabled else s.max_jobs
         try:
-            await asyncio.to_thread(self.store.enqueue, job, self.settings.max_jobs)
+            await asyncio.to_thread(self.store.enqueue, job, s.max_jobs, per_owner)
+        except OwnerQuotaError as exc:
+            raise ServiceError(
+                errors.QUOTA_EXCEEDED, f"{exc} (its share of the queue); retry later", retry_after_s=5
+            ) from None
         except StoreFullError as exc:
             raise ServiceError(errors.QUEUE_FULL, f"{exc}; retry later", retry_after_s=5) from None
         except Exception as exc:  # the store is down: nothing was promised

@@ -242,11 +242,13 @@ def create_app(runtime: Runtime) -> FastAPI:
             )
         return seconds
 
-    auth = [Depends(require_key)] if runtime.api_keys else []
+    auth = [Depends(require_key)] if settings.auth_enabled else []
     body_errors = (
-        _err(401, 406, 413, 415, 422, 429, 503, 504) if runtime.api_keys else _err(406, 413, 415, 422, 429, 503, 504)
+        _err(401, 406, 413, 415, 422, 429, 503, 504)
+        if settings.auth_enabled
+        else _err(406, 413, 415, 422, 429, 503, 504)
     )
-    read_errors = _err(401) if runtime.api_keys else {}
+    read_errors = _err(401) if settings.auth_enabled else {}
 
     # ---- generation ------------------------------------------------------------------------------------------
 
@@ -284,11 +286,13 @@ def create_app(runtime: Runtime) -> FastAPI:
         body: GenerateBody,
         accept: str | None = Header(None),
         x_omniskel_deadline_s: str | None = Header(None, description="Shorten the server's deadline (seconds)."),
+        authorization: str | None = Header(None, include_in_schema=False),
     ) -> Response:
         fmt = negotiate_format(body.format, accept)
         request.scope["state"]["format"] = fmt
         deadline = deadline_of(x_omniskel_deadline_s)
-        motion = await until_disconnect(request, generate_file(engine, body, fmt, deadline_s=deadline))
+        with runtime.quota(runtime.owner_of(authorization)):
+            motion = await until_disconnect(request, generate_file(engine, body, fmt, deadline_s=deadline))
         return file_response(motion)
 
     # ---- async jobs ------------------------------------------------------------------------------------------

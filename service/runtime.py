@@ -2,21 +2,46 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
 import re
 import uuid
+from collections import Counter
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from omniskel import __version__
 
+from . import errors
 from .engine import Engine
+from .errors import ServiceError
 from .jobs import JobService
 from .metrics import Metrics
 from .settings import Settings
 
 _REQUEST_ID = re.compile(r"^[A-Za-z0-9._:-]{1,64}$")
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+class KeyRing:
+    """The accepted API keys: the env list plus the key file, re-read whenever the file changes (so keys
+    rotate without a restart: mount the Secret as a file)."""
+
+    def __init__(self, settings: Settings):
+        self.settings = settings
+        self._stamp: tuple[int, int] | None = None
+        self._keys = settings.all_api_keys()
+
+    def current(self) -> list[str]:
+        path = self.settings.api_keys_file
+        if path is not None:
+            with contextlib.suppress(OSError):  # a Secret being swapped: keep the old keys for a moment
+                stat = path.stat()
+                if (stat.st_mtime_ns, stat.st_size) != self._stamp:
+                    self._keys, self._stamp = self.settings.all_api_keys(), (stat.st_mtime_ns, stat.st_size)
+        return self._keys
 
 
 @dataclass
@@ -25,8 +50,9 @@ class Runtime:
     metrics: Metrics
     engine: Engine
     jobs: JobService
-    api_keys: list[str] = field(default_factory=list)
+    keys: KeyRing
     bundle_path: Path | None = None
+    inflight: Counter[str] = field(default_factory=Counter)  # generations in flight per owner (key digest)
 
     @classmethod
     def create(cls, settings: Settings, engine: Engine, metrics: Metrics, bundle_path: Path | None) -> Runtime:
@@ -35,20 +61,34 @@ class Runtime:
             metrics=metrics,
             engine=engine,
             jobs=JobService(settings, engine, metrics),
-            api_keys=settings.all_api_keys(),
+            keys=KeyRing(settings),
             bundle_path=bundle_path,
         )
 
     def authorized(self, authorization: str | None) -> bool:
         """`Authorization: Bearer <key>` against every configured key in constant time; open when no keys."""
-        if not self.api_keys:
+        if not self.settings.auth_enabled:
             return True
         scheme, _, token = (authorization or "").strip().partition(" ")
         presented = token.strip().encode() if scheme.lower() == "bearer" else b""
         ok = False
-        for key in self.api_keys:
+        for key in self.keys.current():
             ok |= hmac.compare_digest(presented, key.encode())
         return ok and bool(presented)
+
+    @contextlib.contextmanager
+    def quota(self, owner: str) -> Iterator[None]:
+        """Count one generation in flight for `owner`; 429 quota_exceeded past max_concurrent_per_key."""
+        if self.settings.auth_enabled and self.inflight[owner] >= self.settings.max_concurrent_per_key:
+            limit = self.settings.max_concurrent_per_key
+            raise ServiceError(errors.QUOTA_EXCEEDED, f"this key has {limit} requests in flight", retry_after_s=1)
+        self.inflight[owner] += 1
+        try:
+            yield
+        finally:
+            self.inflight[owner] -= 1
+            if not self.inflight[owner]:
+                del self.inflight[owner]
 
     @staticmethod
     def owner_of(authorization: str | None) -> str:
@@ -91,7 +131,7 @@ class Runtime:
             },
             "limits": {"max_body_bytes": s.max_body_bytes, "default_deadline_s": s.default_deadline_s},
             "restoration": s.restoration,  # None: the bundle's (bundle.json "restoration")
-            "auth": bool(self.api_keys),
+            "auth": s.auth_enabled,
             "engine": self.engine.snapshot(),
         }
 

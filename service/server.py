@@ -27,10 +27,22 @@ from .engine import Engine, PipelineLike
 from .grpc_server import create_server
 from .metrics import Metrics
 from .rest import create_app
-from .runtime import Runtime
+from .runtime import LOOPBACK_HOSTS, Runtime
 from .settings import BundleNotFoundError, Settings
 
 log = logging.getLogger("omniskel.server")
+
+
+def bind_host(settings: Settings) -> str:
+    """Fail closed: without API keys the server listens on loopback only, unless OMNISKEL_ALLOW_UNAUTHENTICATED."""
+    if settings.auth_enabled or settings.allow_unauthenticated or settings.host in LOOPBACK_HOSTS:
+        return settings.host
+    log.warning(
+        "no API keys (OMNISKEL_API_KEYS / OMNISKEL_API_KEYS_FILE): listening on 127.0.0.1 only, not %s; set keys, or "
+        "OMNISKEL_ALLOW_UNAUTHENTICATED=true to serve an open API on that address",
+        settings.host,
+    )
+    return "127.0.0.1"
 
 
 class _Uvicorn(uvicorn.Server):
@@ -51,6 +63,7 @@ class OmniskelServer:
         self.metrics = Metrics()
         self.engine = Engine(settings, self.metrics, pipeline)
         self.runtime = Runtime.create(settings, self.engine, self.metrics, self.bundle_path)
+        self.host: str | None = None  # the address both ports listen on (bind_host)
         self.http_port: int | None = None
         self.grpc_port: int | None = None
         self.started = threading.Event()  # both ports bound (set from the loop; usable from other threads)
@@ -69,9 +82,10 @@ class OmniskelServer:
         self._stop = asyncio.Event()
         s = self.settings
         self.metrics.build.info({"version": __version__, "device": s.device})
+        host = self.host = bind_host(s)
         config = uvicorn.Config(
             create_app(self.runtime),
-            host=s.host,
+            host=host,
             port=s.http_port,
             lifespan="off",
             log_level=s.log_level,
@@ -79,7 +93,7 @@ class OmniskelServer:
             timeout_graceful_shutdown=max(1, int(s.drain_timeout_s)),
         )
         http = _Uvicorn(config)
-        grpc_server, self.grpc_port = await create_server(self.runtime)
+        grpc_server, self.grpc_port = await create_server(self.runtime, host)
         http_task = asyncio.create_task(http.serve(), name="uvicorn")
         while not http.started and not http_task.done():
             await asyncio.sleep(0.01)
@@ -89,7 +103,7 @@ class OmniskelServer:
             http_task.result()
             return 1
         self.http_port = http.servers[0].sockets[0].getsockname()[1]
-        log.info("omniskel serving REST on %s:%d and gRPC on %s:%d", s.host, self.http_port, s.host, self.grpc_port)
+        log.info("omniskel serving REST on %s:%d and gRPC on %s:%d", host, self.http_port, host, self.grpc_port)
         self.started.set()
 
         self.engine.on_state_change(lambda state: self._stop.set() if state == "failed" else None)

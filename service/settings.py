@@ -112,9 +112,18 @@ class Settings(BaseSettings):
 
     # security
     api_keys: Annotated[list[str], NoDecode] = Field(
-        [], description="Accepted bearer keys (comma-separated); empty and no file = auth off."
+        [], description="Accepted bearer keys (comma-separated); empty and no file = auth off (loopback only)."
     )
-    api_keys_file: Path | None = Field(None, description="File with one API key per line (# comments allowed).")
+    api_keys_file: Path | None = Field(
+        None, description="File with one API key per line (# comments allowed), re-read when it changes."
+    )
+    allow_unauthenticated: bool = Field(
+        False, description="Serve without API keys on a non-loopback host (otherwise the server binds 127.0.0.1)."
+    )
+    max_concurrent_per_key: int = Field(8, ge=1, description="Generations one key may have in flight (else 429).")
+    max_queue_share: float = Field(
+        0.5, gt=0, le=1, description="Share of max_jobs one key's unfinished jobs may hold (else 429)."
+    )
     cors_origins: Annotated[list[str], NoDecode] = Field([], description="Allowed CORS origins; empty = CORS off.")
 
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="Log level.")
@@ -154,8 +163,13 @@ class Settings(BaseSettings):
         origin = f"{ENV_PREFIX}BUNDLE" if self.bundle is not None else "the bundled default"
         raise BundleNotFoundError(f"no model bundle at {path} ({origin}); {NO_BUNDLE_HINT}")
 
+    @property
+    def auth_enabled(self) -> bool:
+        """Keys are configured (an empty key file still counts: every request is refused until it has one)."""
+        return bool(self.api_keys) or self.api_keys_file is not None
+
     def all_api_keys(self) -> list[str]:
-        """Keys from the env list plus the key file; empty means the API is open."""
+        """Keys from the env list plus the key file, as they are now."""
         keys = list(self.api_keys)
         if self.api_keys_file is not None:
             for line in self.api_keys_file.read_text().splitlines():

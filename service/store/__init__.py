@@ -30,6 +30,10 @@ class StoreFullError(Exception):
     """The store holds as many unfinished jobs as it may (the caller answers 429)."""
 
 
+class OwnerQuotaError(StoreFullError):
+    """This owner (API key) holds its share of the unfinished jobs (429 quota_exceeded)."""
+
+
 @dataclass
 class JobRecord:
     id: str
@@ -49,8 +53,9 @@ class JobRecord:
 class JobStore(Protocol):
     """What the job service needs from a store. Every method is synchronous (run them off the event loop)."""
 
-    def enqueue(self, job: JobRecord, max_unfinished: int) -> None:
-        """Store `job` durably and make it claimable; StoreFullError past `max_unfinished` unfinished jobs."""
+    def enqueue(self, job: JobRecord, max_unfinished: int, max_per_owner: int) -> None:
+        """Store `job` durably and make it claimable; StoreFullError past `max_unfinished` unfinished jobs,
+        OwnerQuotaError past `max_per_owner` of the job's owner."""
 
     def claim(self, worker: str, visibility_s: float) -> JobRecord | None:
         """The next job for `worker`: the oldest queued one, or one claimed more than visibility_s ago."""

@@ -11,7 +11,7 @@ import time
 
 import redis
 
-from . import CANCELLED_ERROR, FINISHED, JobRecord, Limits, StoreFullError
+from . import CANCELLED_ERROR, FINISHED, JobRecord, Limits, OwnerQuotaError, StoreFullError
 
 PREFIX = "omniskel:"
 QUEUE = PREFIX + "queue"  # stream of {"id": job id}; its length is the number of unfinished jobs
@@ -24,6 +24,11 @@ JSON_FIELDS = ("request", "finished_at", "expired_at", "meta", "error")
 
 def _job_key(job_id: str) -> str:
     return f"{PREFIX}job:{job_id}"
+
+
+def _owner_key(owner: str) -> str:
+    """Set of an owner's unfinished job ids (its queue share)."""
+    return f"{PREFIX}owner:{owner}"
 
 
 def _result_key(job_id: str) -> str:
@@ -54,9 +59,11 @@ class RedisStore:
             if "BUSYGROUP" not in str(exc):
                 raise
 
-    def enqueue(self, job: JobRecord, max_unfinished: int) -> None:
+    def enqueue(self, job: JobRecord, max_unfinished: int, max_per_owner: int) -> None:
         if self.r.xlen(QUEUE) >= max_unfinished:
             raise StoreFullError(f"{max_unfinished} jobs are unfinished")
+        if self.r.scard(_owner_key(job.owner)) >= max_per_owner:
+            raise OwnerQuotaError(f"this key has {max_per_owner} unfinished jobs")
         fields = {
             "owner": job.owner,
             "request": json.dumps(job.request),
@@ -66,8 +73,9 @@ class RedisStore:
         }
         pipe = self.r.pipeline()  # MULTI/EXEC: the job and its queue entry appear together
         pipe.hset(_job_key(job.id), mapping=fields)
+        pipe.sadd(_owner_key(job.owner), job.id)
         pipe.xadd(QUEUE, {"id": job.id})
-        _, entry = pipe.execute()
+        _, _, entry = pipe.execute()
         self.r.hset(_job_key(job.id), "entry", entry)
 
     def claim(self, worker: str, visibility_s: float) -> JobRecord | None:
@@ -82,7 +90,7 @@ class RedisStore:
             key = _job_key(data["id"])
             fields = self.r.hgetall(key)
             if not fields or fields["state"] in FINISHED:  # finished or cancelled while queued
-                self._ack(entry)
+                self._ack(entry, data["id"])
                 continue
             if fields.get("cancel_requested") == "1":  # cancelled while its replica died with it
                 self._settle_cancelled(data["id"], entry)
@@ -91,17 +99,21 @@ class RedisStore:
             self.r.hincrby(key, "attempts", 1)
             return _record(data["id"], self.r.hgetall(key))
 
-    def _ack(self, entry: str) -> None:
+    def _ack(self, entry: str, job_id: str) -> None:
+        """The job is finished: off the queue and out of its owner's share."""
+        owner = self.r.hget(_job_key(job_id), "owner")
         pipe = self.r.pipeline()
         pipe.xack(QUEUE, GROUP, entry)
         pipe.xdel(QUEUE, entry)
+        if owner is not None:
+            pipe.srem(_owner_key(owner), job_id)
         pipe.execute()
 
     def _settle_cancelled(self, job_id: str, entry: str) -> None:
         fields = {"state": "cancelled", "finished_at": json.dumps(time.time()), "error": json.dumps(CANCELLED_ERROR)}
         self.r.hset(_job_key(job_id), mapping=fields)
         self.r.expire(_job_key(job_id), int(self.limits.ttl_s + self.limits.tombstone_s))
-        self._ack(entry)
+        self._ack(entry, job_id)
 
     def keep(self, job_id: str, worker: str, stage: str) -> bool:
         key = _job_key(job_id)
@@ -129,7 +141,7 @@ class RedisStore:
         pipe.execute()
         entry = self.r.hget(key, "entry")
         if entry is not None:
-            self._ack(entry)
+            self._ack(entry, job.id)
 
     def release(self, job_id: str) -> None:
         key = _job_key(job_id)
@@ -137,8 +149,11 @@ class RedisStore:
         new_entry = self.r.xadd(QUEUE, {"id": job_id})
         self.r.hset(key, "entry", new_entry)
         self.r.hdel(key, "claimed_by")
-        if entry is not None:
-            self._ack(entry)
+        if entry is not None:  # off the queue (the new entry replaces it); still in the owner's share
+            pipe = self.r.pipeline()
+            pipe.xack(QUEUE, GROUP, entry)
+            pipe.xdel(QUEUE, entry)
+            pipe.execute()
 
     def get(self, job_id: str) -> JobRecord | None:
         fields = self.r.hgetall(_job_key(job_id))

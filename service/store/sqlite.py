@@ -9,7 +9,7 @@ import threading
 import time
 from pathlib import Path
 
-from . import CANCELLED_ERROR, FINISHED, JobRecord, Limits, StoreFullError
+from . import CANCELLED_ERROR, FINISHED, JobRecord, Limits, OwnerQuotaError, StoreFullError
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
@@ -73,7 +73,7 @@ class SqliteStore:
         with self._lock:
             self._db.execute(sql, args)
 
-    def enqueue(self, job: JobRecord, max_unfinished: int) -> None:
+    def enqueue(self, job: JobRecord, max_unfinished: int, max_per_owner: int) -> None:
         with self._lock:
             self._db.execute("BEGIN IMMEDIATE")
             try:
@@ -82,6 +82,11 @@ class SqliteStore:
                 ).fetchone()
                 if unfinished >= max_unfinished:
                     raise StoreFullError(f"{unfinished} jobs are unfinished")
+                (owned,) = self._db.execute(
+                    "SELECT count(*) FROM jobs WHERE state IN ('queued', 'running') AND owner = ?", (job.owner,)
+                ).fetchone()
+                if owned >= max_per_owner:
+                    raise OwnerQuotaError(f"this key has {owned} unfinished jobs")
                 self._db.execute(
                     "INSERT INTO jobs (id, owner, request, created_at, state, stage) VALUES (?, ?, ?, ?, ?, ?)",
                     (job.id, job.owner, json.dumps(job.request), job.created_at, job.state, job.stage),

@@ -41,10 +41,10 @@ def finish(store, record: JobRecord, data: bytes) -> None:
 
 
 def test_a_job_is_claimed_once_and_again_after_its_claim_lapses(store):
-    store.enqueue(job("a"), max_unfinished=2)
-    store.enqueue(job("b"), max_unfinished=2)
+    store.enqueue(job("a"), 2, 2)
+    store.enqueue(job("b"), 2, 2)
     with pytest.raises(StoreFullError):
-        store.enqueue(job("c"), max_unfinished=2)
+        store.enqueue(job("c"), 2, 2)
     first = store.claim("w1", visibility_s=0.3)
     assert first.id == "a" and first.attempts == 1 and first.request["body"] == BODY
     assert store.keep("a", "w1", "mask") and store.get("a").stage == "mask"
@@ -60,7 +60,7 @@ def test_a_job_is_claimed_once_and_again_after_its_claim_lapses(store):
 
 def test_results_beyond_the_total_cap_expire_oldest_first(store):
     for name in ("a", "b", "c"):
-        store.enqueue(job(name), max_unfinished=10)
+        store.enqueue(job(name), 10, 10)
         finish(store, store.claim("w", 30), name.encode() * 100)
         time.sleep(0.01)
     assert store.sweep() == 1  # 300 bytes stored, 250 allowed
@@ -70,7 +70,7 @@ def test_results_beyond_the_total_cap_expire_oldest_first(store):
 
 def test_cancel_queued_running_and_finished_jobs(store):
     for name in ("finished", "running", "queued"):  # claimed in queue order
-        store.enqueue(job(name), max_unfinished=10)
+        store.enqueue(job(name), 10, 10)
     finish(store, store.claim("w", 30), b"file")
     assert store.claim("w", 30).id == "running"
     assert store.cancel("finished").state == "done" and store.get("finished").expired_at is not None
