@@ -34,6 +34,7 @@ PROGRESS_STAGES = ("queued", *PIPELINE_STAGES, "export")
 JOB_STATES = ("queued", "running", "done", "failed", "cancelled")
 KEEP_EVERY_S = 0.25  # how often a running job renews its claim, records its stage and checks for a DELETE
 IDLE_POLL_S = 0.05  # how often an idle replica looks for jobs queued by another one
+STORE_RETRY_S = 1.0  # the pause after the store failed a claim (down, restarting)
 SWEEP_EVERY_S = 1.0
 # the engine could not take the job now: it goes back to the queue instead of failing
 REQUEUE_KINDS = (errors.QUEUE_FULL, errors.NOT_READY, errors.DRAINING)
@@ -165,6 +166,7 @@ class JobService:
                     job = await asyncio.to_thread(self.store.claim, self.worker, self.settings.job_visibility_s)
                 except Exception as exc:
                     log.error("job store: claim failed: %r", exc)
+                    await asyncio.sleep(STORE_RETRY_S)
             if job is None:
                 self._wake.clear()
                 with contextlib.suppress(TimeoutError):

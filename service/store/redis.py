@@ -53,13 +53,20 @@ class RedisStore:
         self.limits = limits
         self.r = redis.Redis.from_url(url, decode_responses=True, socket_timeout=10, health_check_interval=30)
         self.raw = redis.Redis.from_url(url, socket_timeout=30)  # result files are bytes
+        self._group_ready = False  # created on first use: the server starts while Redis is still coming up
+
+    def _ensure_group(self) -> None:
+        if self._group_ready:
+            return
         try:
             self.r.xgroup_create(QUEUE, GROUP, id="0", mkstream=True)
         except redis.ResponseError as exc:
             if "BUSYGROUP" not in str(exc):
                 raise
+        self._group_ready = True
 
     def enqueue(self, job: JobRecord, max_unfinished: int, max_per_owner: int) -> None:
+        self._ensure_group()
         if self.r.xlen(QUEUE) >= max_unfinished:
             raise StoreFullError(f"{max_unfinished} jobs are unfinished")
         if self.r.scard(_owner_key(job.owner)) >= max_per_owner:
@@ -79,6 +86,7 @@ class RedisStore:
         self.r.hset(_job_key(job.id), "entry", entry)
 
     def claim(self, worker: str, visibility_s: float) -> JobRecord | None:
+        self._ensure_group()
         while True:
             _, stale, _ = self.r.xautoclaim(QUEUE, GROUP, worker, int(visibility_s * 1000), "0-0", count=1)
             entries = stale or [
@@ -200,6 +208,7 @@ class RedisStore:
         return dropped
 
     def counts(self) -> dict[str, int]:
+        self._ensure_group()
         unfinished = self.r.xlen(QUEUE)
         running = self.r.xpending(QUEUE, GROUP)["pending"]
         return {"queued": unfinished - running, "running": running, "done": self.r.zcard(RESULTS)}

@@ -24,7 +24,6 @@ def store(request, tmp_path):
         url = request.getfixturevalue("redis_url")
         backend = RedisStore(url, LIMITS)
         backend.r.flushdb()
-        backend.r.xgroup_create("omniskel:queue", "workers", id="0", mkstream=True)
     yield backend
     backend.close()
 
