@@ -22,6 +22,14 @@ from omniskel.model.errors import describe
 # keep the message and the field violations well below that.
 GRPC_MESSAGE_CHARS = 512
 GRPC_DETAILS_BUDGET = 3000
+# Any error, both protocols: one oversized body must not turn into megabytes of error details.
+MAX_DETAILS = 20
+MAX_MESSAGE_CHARS = 1024
+MAX_LOC_PART_CHARS = 128
+
+
+def _clip(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 @dataclass(frozen=True)
@@ -63,10 +71,21 @@ class ServiceError(Exception):
         details: list[dict[str, Any]] | None = None,
         retry_after_s: int | None = None,
     ):
+        message = _clip(message, MAX_MESSAGE_CHARS)
         super().__init__(message)
         self.kind = kind
         self.message = message
-        self.details = [{"loc": [str(p) for p in d["loc"]], "msg": str(d["msg"])} for d in details or []]
+        details = list(details or [])
+        kept = details if len(details) <= MAX_DETAILS else details[: MAX_DETAILS - 1]
+        self.details = [
+            {
+                "loc": [_clip(str(p), MAX_LOC_PART_CHARS) for p in d["loc"]],
+                "msg": _clip(str(d["msg"]), MAX_MESSAGE_CHARS),
+            }
+            for d in kept
+        ]
+        if len(kept) < len(details):
+            self.details.append({"loc": [], "msg": f"... and {len(details) - len(kept)} more problems"})
         self.retry_after_s = retry_after_s
 
     @property

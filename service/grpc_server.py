@@ -192,7 +192,10 @@ async def create_server(runtime: Runtime, host: str) -> tuple[grpc.aio.Server, i
     """Build and start the gRPC server on host:grpc_port; returns it and the bound port."""
     settings = runtime.settings
     limit = max(settings.max_body_bytes, 4096)
-    server = grpc.aio.server(options=[("grpc.max_receive_message_length", limit), ("grpc.so_reuseport", 0)])
+    server = grpc.aio.server(
+        options=[("grpc.max_receive_message_length", limit), ("grpc.so_reuseport", 0)],
+        maximum_concurrent_rpcs=settings.max_grpc_streams,
+    )
     motion_pb2_grpc.add_MotionServiceServicer_to_server(MotionServicer(runtime), server)
     health_servicer = health.aio.HealthServicer()
     health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)

@@ -19,7 +19,9 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+import h11
 import uvicorn
+from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from omniskel import __version__
 
@@ -43,6 +45,39 @@ def bind_host(settings: Settings) -> str:
         settings.host,
     )
     return "127.0.0.1"
+
+
+class HeadDeadlineProtocol(H11Protocol):
+    """uvicorn's h11 protocol with a deadline on reading each request head, armed when the connection opens and
+    after every response: uvicorn's keep-alive timer restarts on every byte, so a client trickling header bytes
+    (or an idle socket that never sends one) would otherwise hold its connection forever."""
+
+    head_timeout_s = 10.0  # set per server (OmniskelServer.serve)
+    _head_deadline: asyncio.TimerHandle | None = None
+
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._arm()
+
+    def data_received(self, data: bytes) -> None:
+        super().data_received(data)
+        if self.conn.their_state is not h11.IDLE and self._head_deadline is not None:  # the head is in
+            self._head_deadline.cancel()
+            self._head_deadline = None
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        self._arm()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if self._head_deadline is not None:
+            self._head_deadline.cancel()
+        super().connection_lost(exc)
+
+    def _arm(self) -> None:
+        if self._head_deadline is not None:
+            self._head_deadline.cancel()
+        self._head_deadline = self.loop.call_later(self.head_timeout_s, self.transport.close)
 
 
 class _Uvicorn(uvicorn.Server):
@@ -88,6 +123,8 @@ class OmniskelServer:
             host=host,
             port=s.http_port,
             lifespan="off",
+            http=type("Protocol", (HeadDeadlineProtocol,), {"head_timeout_s": s.request_head_timeout_s}),
+            limit_concurrency=s.max_connections,
             log_level=s.log_level,
             access_log=s.log_level == "debug",
             timeout_graceful_shutdown=max(1, int(s.drain_timeout_s)),

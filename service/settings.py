@@ -92,6 +92,11 @@ class Settings(BaseSettings):
 
     # HTTP limits and jobs
     max_body_bytes: int = Field(64 * 1024, ge=1024, description="Larger request bodies get 413.")
+    max_connections: int = Field(1000, ge=1, description="Open HTTP connections beyond which new requests get 503.")
+    request_head_timeout_s: float = Field(
+        10.0, gt=0, description="A connection that has not sent a whole request head within this is closed."
+    )
+    max_grpc_streams: int = Field(256, ge=1, description="Concurrent gRPC calls; more get RESOURCE_EXHAUSTED.")
     job_ttl_s: float = Field(600.0, gt=0, description="How long finished async job results are kept.")
     max_jobs: int = Field(1000, ge=1, description="Unfinished jobs the store holds; beyond that new jobs get 429.")
     job_visibility_s: float = Field(
