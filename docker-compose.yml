@@ -1,6 +1,7 @@
 # OmniSkel on one host. GPU host:   docker compose up -d api
 #                       CPU-only host: docker compose -f docker-compose.yml -f compose.cpu.yaml up -d api
 #                       training:      docker compose --profile train run --rm train [STAGE --config ... ]
+#                       API keys are required: OMNISKEL_API_KEYS=$(openssl rand -hex 24) docker compose up -d api
 # `docker compose config` validates this file (tests/deploy run it with the pinned compose binary).
 name: omniskel
 
@@ -34,8 +35,14 @@ services:
       OMNISKEL_DRAIN_TIMEOUT_S: "30"
       # Another bundle: copy it into the `bundles` volume and point here, e.g. /bundles/my-model.
       OMNISKEL_BUNDLE: ${OMNISKEL_BUNDLE:-/app/models/default}
-      # Comma-separated bearer keys; empty = the API is open (health and metrics always are).
-      OMNISKEL_API_KEYS: ${OMNISKEL_API_KEYS:-}
+      # Comma-separated bearer keys, required (health and metrics stay open): a container listens on all
+      # addresses, and the server refuses to do that without keys.
+      OMNISKEL_API_KEYS: ${OMNISKEL_API_KEYS:?set OMNISKEL_API_KEYS, e.g. OMNISKEL_API_KEYS=$(openssl rand -hex 24)}
+      # Jobs and their results live in the redis service (survive api restarts, shared when scaled out).
+      OMNISKEL_STORE: redis://redis:6379/0
+    depends_on:
+      redis:
+        condition: service_healthy
     volumes:
       - bundles:/bundles:ro
     healthcheck:
@@ -48,6 +55,19 @@ services:
     stop_grace_period: 45s
     restart: unless-stopped
     deploy: *gpu
+
+  # The job store: append-only file on a volume, so queued jobs and results survive a restart of Redis too.
+  redis:
+    image: redis:7.4-alpine
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--save", ""]
+    volumes:
+      - redis:/data
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      timeout: 3s
+      retries: 5
+    restart: unless-stopped
 
   train:
     profiles: [train]
@@ -73,3 +93,4 @@ services:
 volumes:
   bundles:
   checkpoints:
+  redis:

@@ -141,6 +141,10 @@ def _bench_serve_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clip", type=float, default=3.0, help="seconds of motion per request")
     p.add_argument("--format", default="bvh", help="file format every request asks for")
     p.add_argument("--soak", type=float, default=0.0, help="extra soak seconds at the highest level (RSS start/end)")
+    p.add_argument(
+        "--jobs", type=int, default=0, help="async-job round trips after the levels: the job store's overhead over "
+        "the generation (the server's store: OMNISKEL_STORE=redis://… or SQLite)",
+    )  # fmt: skip
 
 
 def _bench_serve(args: argparse.Namespace) -> int:
@@ -148,7 +152,7 @@ def _bench_serve(args: argparse.Namespace) -> int:
 
     levels = tuple(int(n) for n in args.levels.split(","))
     result = run_serve_benchmark(
-        args.bundle, levels, args.seconds, args.clip, args.format, soak_s=args.soak, url=args.url
+        args.bundle, levels, args.seconds, args.clip, args.format, soak_s=args.soak, url=args.url, jobs=args.jobs
     )
     print(format_report(result))
     return 0

@@ -24,6 +24,7 @@ from . import errors
 from .errors import ServiceError, invalid_request
 from .grpc_gen import motion_pb2, motion_pb2_grpc
 from .jobs import progress_of
+from .logs import request_context
 from .request_to_file import generate_file, parse_body
 from .runtime import Runtime, request_id
 
@@ -85,12 +86,9 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
     def __init__(self, runtime: Runtime):
         self.runtime = runtime
 
-    def _begin(self, context: grpc.aio.ServicerContext) -> str:
-        metadata = dict(context.invocation_metadata() or ())
-        rid = request_id(metadata.get("x-request-id"))
+    def _authorize(self, metadata: dict[str, str]) -> None:
         if not self.runtime.authorized(metadata.get("authorization")):
             raise ServiceError(errors.UNAUTHORIZED, "missing or invalid API key (metadata authorization: Bearer <key>)")
-        return rid
 
     def _deadline(self, context: grpc.aio.ServicerContext) -> float | None:
         remaining = context.time_remaining()
@@ -103,24 +101,33 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
         """What Generate and GenerateStream share: authorise and parse, turn a ServiceError raised anywhere in
         the call into its rich status, and count the call in the request metrics."""
         started, call, code = time.monotonic(), _Call(), grpc.StatusCode.OK
-        try:
-            call.rid = self._begin(context)
-            call.body = parse_body(request_to_body(request))
-            call.fmt = call.body.format or DEFAULT_FORMAT
-            with self.runtime.quota(
-                self.runtime.owner_of(dict(context.invocation_metadata() or ()).get("authorization"))
-            ):
-                yield call
-        except ServiceError as exc:
-            code = exc.kind.grpc_status
-            await context.abort_with_status(exc.grpc_status(call.rid))
-        except asyncio.CancelledError:
-            code = grpc.StatusCode.CANCELLED
-            raise
-        finally:
-            labels = ("grpc", route, code.name, call.fmt)
-            self.runtime.metrics.requests.labels(*labels).inc()
-            self.runtime.metrics.request_duration.labels(*labels).observe(time.monotonic() - started)
+        metadata = dict(context.invocation_metadata() or ())
+        call.rid = request_id(metadata.get("x-request-id"))
+        with request_context(call.rid):
+            try:
+                self._authorize(metadata)
+                call.body = parse_body(request_to_body(request))
+                call.fmt = call.body.format or DEFAULT_FORMAT
+                with self.runtime.quota(self.runtime.owner_of(metadata.get("authorization"))):
+                    yield call
+            except ServiceError as exc:
+                code = exc.kind.grpc_status
+                await context.abort_with_status(exc.grpc_status(call.rid))
+            except asyncio.CancelledError:
+                code = grpc.StatusCode.CANCELLED
+                raise
+            except Exception:  # a bug, not the caller's input: INTERNAL with the request id, counted as an error
+                log.exception("unhandled error in %s", route)
+                code = grpc.StatusCode.INTERNAL
+                internal = ServiceError(errors.INTERNAL, f"internal server error (request id {call.rid})")
+                await context.abort_with_status(internal.grpc_status(call.rid))
+            finally:
+                elapsed = time.monotonic() - started
+                labels = ("grpc", route, code.name, call.fmt)
+                self.runtime.metrics.requests.labels(*labels).inc()
+                self.runtime.metrics.request_duration.labels(*labels).observe(elapsed)
+                summary = {"method": route, "status": code.name, "duration_ms": round(elapsed * 1000, 2)}
+                log.info("request", extra={**summary, "format": call.fmt, "model_id": self.runtime.engine.model_id})
 
     async def Generate(self, request, context):
         async with self._generation("Generate", request, context) as call:
@@ -152,7 +159,7 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
 
     async def ListPresets(self, request, context):
         try:
-            self._begin(context)
+            self._authorize(dict(context.invocation_metadata() or ()))
         except ServiceError as exc:
             await context.abort_with_status(exc.grpc_status(None))
         descriptions = preset_descriptions()

@@ -28,6 +28,7 @@ from omniskel.model.skeleton import preset_descriptions, presets, skeleton_json_
 from . import errors
 from .errors import ErrorResponse, ServiceError, invalid_request
 from .jobs import PROGRESS_STAGES, job_status
+from .logs import request_context
 from .request_to_file import GenerateBody, generate_file, negotiate_format
 from .runtime import Runtime, request_id
 from .settings import PROBE_PATHS
@@ -97,21 +98,26 @@ class EdgeMiddleware:
                     raise _BodyTooLargeError
             return message
 
-        try:
-            await self.app(scope, receive_limited, send_wrapper)
-        except _BodyTooLargeError:
-            if not status["sent"]:
-                await _error_response(too_large, rid)(scope, receive, send_wrapper)
-        finally:
-            self._observe(scope, status["code"], started)
+        with request_context(rid):
+            try:
+                await self.app(scope, receive_limited, send_wrapper)
+            except _BodyTooLargeError:
+                if not status["sent"]:
+                    await _error_response(too_large, rid)(scope, receive, send_wrapper)
+            finally:
+                self._observe(scope, status["code"], started)
 
     def _observe(self, scope: Scope, code: int, started: float) -> None:
+        """Metrics and the request's log line (route, method, status, duration, model id; never the body)."""
         route = scope.get("route")
         path = getattr(route, "path", None) or "unmatched"
         fmt = scope.get("state", {}).get("format", "")
         labels = ("http", path, str(code), fmt)
+        elapsed = time.monotonic() - started
         self.runtime.metrics.requests.labels(*labels).inc()
-        self.runtime.metrics.request_duration.labels(*labels).observe(time.monotonic() - started)
+        self.runtime.metrics.request_duration.labels(*labels).observe(elapsed)
+        summary = {"route": path, "method": scope["method"], "status": code, "duration_ms": round(elapsed * 1000, 2)}
+        log.info("request", extra={**summary, "format": fmt, "model_id": self.runtime.engine.model_id})
 
 
 class _BodyTooLargeError(Exception):

@@ -27,6 +27,7 @@ from omniskel import __version__
 
 from .engine import Engine, PipelineLike
 from .grpc_server import create_server
+from .logs import configure_logging
 from .metrics import Metrics
 from .rest import create_app
 from .runtime import LOOPBACK_HOSTS, Runtime
@@ -126,7 +127,8 @@ class OmniskelServer:
             http=type("Protocol", (HeadDeadlineProtocol,), {"head_timeout_s": s.request_head_timeout_s}),
             limit_concurrency=s.max_connections,
             log_level=s.log_level,
-            access_log=s.log_level == "debug",
+            log_config=None,  # uvicorn logs through our handlers (JSON lines)
+            access_log=False,  # each request's line comes from rest.py, with its request id
             timeout_graceful_shutdown=max(1, int(s.drain_timeout_s)),
         )
         http = _Uvicorn(config)
@@ -182,7 +184,7 @@ def run(settings: Settings | None = None, pipeline: PipelineLike | None = None) 
     """Serve until SIGTERM/SIGINT, then drain; returns the process exit code (`omniskel serve` calls this).
     `pipeline` serves an already built pipeline instead of loading the settings' bundle (embedding, tests)."""
     settings = settings or Settings()
-    logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configure_logging(settings.log_level, settings.log_format)
     try:
         server = OmniskelServer(settings, pipeline=pipeline, bundle_path=settings.bundle if pipeline else None)
     except BundleNotFoundError as exc:

@@ -132,6 +132,7 @@ class Settings(BaseSettings):
     cors_origins: Annotated[list[str], NoDecode] = Field([], description="Allowed CORS origins; empty = CORS off.")
 
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="Log level.")
+    log_format: Literal["json", "text"] = Field("json", description="json: one object per line; text: for a terminal.")
 
     @field_validator("api_keys", "cors_origins", "length_buckets_s", mode="before")
     @classmethod

@@ -4,7 +4,9 @@ It starts the server in a subprocess (so the load generator does not share its i
 concurrent clients per level, each sending the next request as soon as the last one returned, and reads batch
 sizes from /metrics. The service's overhead is measured per request against the pipeline's own time for that
 same request (its Server-Timing), not against a separate run: on a shared CPU box separate runs differ by
-more than the overhead. Optionally a soak at the highest level, reporting the server's RSS at start and end.
+more than the overhead. Optionally a soak at the highest level, reporting the server's RSS at start and end,
+and `jobs` sequential async-job round trips (submit, poll, fetch), each against its own generation time: the
+job store's overhead (run it once per store: OMNISKEL_STORE=redis://… for Redis, SQLite otherwise).
 
     from omniskel.bench.serve import run_serve_benchmark, format_report
     print(format_report(run_serve_benchmark(levels=(1, 4, 16, 32), seconds_per_level=20)))
@@ -31,6 +33,12 @@ if TYPE_CHECKING:
     import httpx  # a dev dependency: imported where the benchmark runs, so the package imports without it
 
 BENCH_TEXT = "a person walks forward, turns left and waves"
+JOB_POLL_S = 0.001  # the --jobs client's poll interval (part of what it measures)
+
+
+def env_store(server_env: dict[str, str] | None) -> str:
+    """The job store the benchmarked server uses (server_env, else this process's environment)."""
+    return (server_env or {}).get(f"{ENV_PREFIX}STORE") or os.environ.get(f"{ENV_PREFIX}STORE", "sqlite")
 
 
 def _free_port() -> int:
@@ -114,6 +122,37 @@ async def _level(url: str, clients: int, seconds: float, body: dict[str, Any]) -
     }
 
 
+def _server_timing(response: httpx.Response) -> dict[str, float]:
+    """Server-Timing as seconds per part."""
+    parts = dict(part.strip().split(";dur=") for part in response.headers["server-timing"].split(","))
+    return {name: float(ms) / 1000 for name, ms in parts.items()}
+
+
+def _job_round_trips(client: httpx.Client, count: int, body: dict[str, Any]) -> dict[str, Any]:
+    """`count` jobs one after another: submit, poll every JOB_POLL_S, fetch. Overhead = the round trip minus
+    the generation's own total (its Server-Timing), per job; the same for POST /v1/generate for comparison."""
+    job_over, sync_over, trips = [], [], []
+    for n in range(count):
+        seeded = {**body, "seed": 50_000 + n}
+        started = time.perf_counter()
+        status_url = client.post("/v1/jobs", json=seeded).raise_for_status().json()["status_url"]
+        while client.get(status_url).json()["status"] in ("queued", "running"):
+            time.sleep(JOB_POLL_S)
+        result = client.get(status_url + "/result").raise_for_status()
+        trips.append(time.perf_counter() - started)
+        job_over.append(trips[-1] - _server_timing(result)["total"])
+        started = time.perf_counter()
+        sync = client.post("/v1/generate", json=seeded).raise_for_status()
+        sync_over.append(time.perf_counter() - started - _server_timing(sync)["total"])
+    return {
+        "count": count,
+        "round_trip_p50_s": _percentile(trips, 0.5),
+        "job_overhead_p50_ms": 1000 * _percentile(job_over, 0.5),
+        "job_overhead_p95_ms": 1000 * _percentile(job_over, 0.95),
+        "generate_overhead_p50_ms": 1000 * _percentile(sync_over, 0.5),
+    }
+
+
 def run_serve_benchmark(
     bundle: str | Path | None = None,
     levels: tuple[int, ...] = (1, 4, 16, 32),
@@ -123,11 +162,12 @@ def run_serve_benchmark(
     soak_s: float = 0.0,
     server_env: dict[str, str] | None = None,
     url: str | None = None,
+    jobs: int = 0,
 ) -> dict[str, Any]:
     """Benchmark the service. bundle: the model (default: the settings' bundle, else a tiny random-init one,
     flagged in the result). url: an already running server instead of starting one. server_env: extra
     OMNISKEL_* variables for the started server. soak_s > 0: a soak at the highest level with the server's RSS
-    before and after."""
+    before and after. jobs > 0: that many async-job round trips (the job store's overhead)."""
     try:
         import httpx
     except ImportError as exc:
@@ -151,7 +191,10 @@ def run_serve_benchmark(
             bundle = Path(bundle)
             result["bundle"] = str(bundle)
             http_port, grpc_port = _free_port(), _free_port()
+            if tmp is None:
+                tmp = tempfile.TemporaryDirectory()
             env = {
+                f"{ENV_PREFIX}DATA_DIR": tmp.name,  # a fresh SQLite job store unless the caller names one
                 **os.environ,
                 f"{ENV_PREFIX}BUNDLE": str(bundle),
                 f"{ENV_PREFIX}HOST": "127.0.0.1",
@@ -192,6 +235,9 @@ def run_serve_benchmark(
                 soak["rss_start_bytes"] = rss_start
                 soak["rss_end_bytes"] = _scrape(probe)["process_resident_memory_bytes"]
                 result["soak"] = soak
+            if jobs > 0:
+                result["jobs"] = _job_round_trips(probe, jobs, body)
+                result["store"] = "redis" if env_store(server_env).startswith("redis") else "sqlite"
     finally:
         if proc is not None:
             proc.terminate()
@@ -242,6 +288,13 @@ def format_report(result: dict[str, Any]) -> str:
         lines.append(
             f"soak {s['wall_s']:.0f} s at {s['clients']} clients: {s['throughput_rps']:.2f} req/s, RSS "
             f"{s['rss_start_bytes'] / 2**20:.1f} MiB -> {s['rss_end_bytes'] / 2**20:.1f} MiB"
+        )
+    if "jobs" in result:
+        j = result["jobs"]
+        lines.append(
+            f"jobs ({result['store']} store) x{j['count']}: round trip p50 {j['round_trip_p50_s'] * 1000:.1f} ms, "
+            f"overhead over the generation p50 {j['job_overhead_p50_ms']:.1f} ms (p95 {j['job_overhead_p95_ms']:.1f}); "
+            f"POST /v1/generate's own overhead p50 {j['generate_overhead_p50_ms']:.1f} ms"
         )
     for name, goal in result.get("goals", {}).items():
         verdict = "" if "met" not in goal else ("  met" if goal["met"] else "  NOT met")

@@ -27,6 +27,7 @@ COMPOSE_CPU = ROOT / "compose.cpu.yaml"
 KUSTOMIZATIONS = [
     "serving/cpu",
     "serving/gpu",
+    "store/redis",
     "monitoring",
     "training/storage",
     "training/job/cpu",
@@ -110,7 +111,7 @@ def compose_config(*files: Path, profiles: tuple[str, ...] = ("train",), env: di
         text=True,
         timeout=60,
         cwd=ROOT,
-        env={**clean_env, **(env or {})},
+        env={**clean_env, "OMNISKEL_API_KEYS": "compose-test-key", **(env or {})},
     )
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)

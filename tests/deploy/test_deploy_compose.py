@@ -3,6 +3,7 @@ checked against the server's contract."""
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 
@@ -21,11 +22,12 @@ def seconds(duration: str) -> float:
 
 
 def test_compose_config_validates_and_rejects_unknown_keys(tmp_path):
-    assert set(compose_config(COMPOSE, profiles=())["services"]) == {"api"}  # train is behind its profile
-    assert set(compose_config(COMPOSE, profiles=("train",))["services"]) == {"api", "train"}
+    assert set(compose_config(COMPOSE, profiles=())["services"]) == {"api", "redis"}  # train is behind its profile
+    assert set(compose_config(COMPOSE, profiles=("train",))["services"]) == {"api", "redis", "train"}
     bad = tmp_path / "docker-compose.yml"
     bad.write_text(COMPOSE.read_text().replace("    stop_grace_period:", "    stop_grace_periods:", 1))
-    out = subprocess.run([tool("docker-compose"), "-f", str(bad), "config"], capture_output=True, text=True)
+    env = {**os.environ, "OMNISKEL_API_KEYS": "compose-test-key"}
+    out = subprocess.run([tool("docker-compose"), "-f", str(bad), "config"], capture_output=True, text=True, env=env)
     assert out.returncode != 0 and "stop_grace_periods" in out.stderr
 
 
@@ -44,6 +46,23 @@ def test_api_service_matches_the_server_contract(monkeypatch):
     assert bundles["type"] == "volume" and bundles["read_only"] is True
 
 
+def test_api_needs_keys_and_uses_the_redis_store(monkeypatch):
+    out = subprocess.run(
+        [tool("docker-compose"), "-f", str(COMPOSE), "config"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={k: v for k, v in os.environ.items() if not k.startswith("OMNISKEL_")},
+    )
+    assert out.returncode != 0 and "set OMNISKEL_API_KEYS" in out.stderr
+    services = compose_config(COMPOSE)["services"]
+    settings = settings_from_env(services["api"]["environment"], monkeypatch)
+    assert settings.api_keys == ["compose-test-key"] and settings.store.startswith("redis://redis:")
+    assert services["api"]["depends_on"]["redis"]["condition"] == "service_healthy"
+    assert "--appendonly" in services["redis"]["command"]
+    assert {v["target"] for v in services["redis"]["volumes"]} == {"/data"}
+
+
 def test_ports_follow_the_env(monkeypatch):
     api = compose_config(COMPOSE, env={"OMNISKEL_HTTP_PORT": "18000"})["services"]["api"]
     assert {p["published"] for p in api["ports"]} == {"18000", str(deployment_contract()["ports"]["grpc"])}
@@ -51,12 +70,12 @@ def test_ports_follow_the_env(monkeypatch):
 
 def test_gpu_reservation_and_cpu_override():
     gpu = compose_config(COMPOSE)["services"]
-    for name in gpu:
+    for name in ("api", "train"):
         (device,) = gpu[name]["deploy"]["resources"]["reservations"]["devices"]
         assert device["driver"] == "nvidia" and device["capabilities"] == ["gpu"]
     assert gpu["api"]["environment"]["OMNISKEL_DEVICE"] == "cuda"  # no usable GPU: the server stops, loudly
     cpu = compose_config(COMPOSE, COMPOSE_CPU)["services"]
-    for name, service in cpu.items():
+    for name, service in ((n, cpu[n]) for n in ("api", "train")):
         assert "resources" not in (service.get("deploy") or {}), name
         assert service["build"]["args"]["TORCH_INDEX_URL"].endswith("/whl/cpu")
         assert service["image"].endswith(f":{__version__}-cpu")

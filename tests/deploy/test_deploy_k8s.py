@@ -149,9 +149,14 @@ def test_serving_probes_ports_and_metrics_match_the_server(variant, monkeypatch)
     assert pod["spec"]["terminationGracePeriodSeconds"] > float(pre_stop[1]) + settings.drain_timeout_s
     # no Service-link env vars (OMNISKEL_PORT=tcp://..., OMNISKEL_SERVICE_HOST, ...) in the settings' namespace
     assert pod["spec"]["enableServiceLinks"] is False
-    # the Secret reference feeds the API keys setting
-    (keys,) = [e for e in c["env"] if "secretKeyRef" in e.get("valueFrom", {})]
-    assert keys["name"] == "OMNISKEL_API_KEYS"
+    # the API keys come from a required Secret, mounted as the key file the server re-reads on change
+    (keys_file,) = [e["value"] for e in c["env"] if e["name"] == "OMNISKEL_API_KEYS_FILE"]
+    (mount,) = [m for m in c["volumeMounts"] if keys_file.startswith(m["mountPath"] + "/")]
+    (volume,) = [v for v in pod["spec"]["volumes"] if v["name"] == mount["name"]]
+    assert volume["secret"]["secretName"] == "omniskel-api-keys" and volume["secret"]["optional"] is False
+    # the job store is the Redis of deploy/k8s/store/redis
+    (store,) = by_kind(render("store/redis"), "Service")
+    assert settings.store == f"redis://{store['metadata']['name']}:{store['spec']['ports'][0]['port']}/0"
 
 
 def test_startup_budget_matches_the_image_healthcheck():
@@ -160,6 +165,19 @@ def test_startup_budget_matches_the_image_healthcheck():
     health = one(stage(SERVE_DOCKERFILE, "serve"), "HEALTHCHECK")
     (start,) = [f.split("=", 1)[1] for f in health.flags if f.startswith("--start-period=")]
     assert start.endswith("s") and int(start[:-1]) == probe["periodSeconds"] * probe["failureThreshold"]
+
+
+def test_the_redis_store_is_persistent_and_apart_from_the_server_pods():
+    docs = render("store/redis")
+    (statefulset,) = by_kind(docs, "StatefulSet")
+    (service,) = by_kind(docs, "Service")
+    labels = statefulset["spec"]["template"]["metadata"]["labels"]
+    assert service["spec"]["selector"].items() <= labels.items()
+    assert not _serving("cpu")["Service"]["spec"]["selector"].items() <= labels.items()  # not a server endpoint
+    (container,) = statefulset["spec"]["template"]["spec"]["containers"]
+    assert "--appendonly" in container["args"]
+    (claim,) = statefulset["spec"]["volumeClaimTemplates"]
+    assert {m["name"]: m["mountPath"] for m in container["volumeMounts"]} == {claim["metadata"]["name"]: "/data"}
 
 
 @pytest.mark.parametrize("variant", ["cpu", "gpu"])

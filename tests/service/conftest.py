@@ -159,16 +159,19 @@ raise SystemExit(run(Settings(), pipeline=slow))
 
 
 class Replica:
-    """One server process (`REPLICA`) on its own ports; `env` sets its OMNISKEL_* knobs."""
+    """One server process (`REPLICA`) on its own ports; `env` sets its OMNISKEL_* knobs, `log` takes its stderr."""
 
-    def __init__(self, bundle: Path, script: Path, stage_s: float = 0.0, **env: str):
+    def __init__(self, bundle: Path, script: Path, stage_s: float = 0.0, log: Path | None = None, **env: str):
         self.http_port, grpc_port = free_port(), free_port()
         knobs = {"HOST": "127.0.0.1", "HTTP_PORT": str(self.http_port), "GRPC_PORT": str(grpc_port)}
         knobs.update({"WARMUP": "false", "MAX_WAIT_MS": "0", "LOG_LEVEL": "warning", **env})
         process_env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent), "SLOW_STAGE_S": str(stage_s)}
         process_env.update({f"OMNISKEL_{k}": v for k, v in knobs.items()})
         self.url = f"http://127.0.0.1:{self.http_port}"
-        self.proc = subprocess.Popen([sys.executable, str(script), str(bundle)], env=process_env)
+        sink = log.open("w") if log is not None else None
+        self.proc = subprocess.Popen([sys.executable, str(script), str(bundle)], env=process_env, stderr=sink)
+        if sink is not None:
+            sink.close()
 
     def client(self) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=30)
@@ -192,13 +195,13 @@ class Replica:
 
 @pytest.fixture
 def start_replica(tiny_bundle, tmp_path):
-    """start_replica(stage_s=0, **OMNISKEL_knobs) → a Replica process (killed afterwards if still running)."""
+    """start_replica(stage_s=0, log=None, **OMNISKEL_knobs) → a Replica process (killed afterwards if running)."""
     script = tmp_path / "replica.py"
     script.write_text(REPLICA)
     started: list[Replica] = []
 
-    def start(stage_s: float = 0.0, **env: str) -> Replica:
-        started.append(Replica(tiny_bundle, script, stage_s, **env))
+    def start(stage_s: float = 0.0, log: Path | None = None, **env: str) -> Replica:
+        started.append(Replica(tiny_bundle, script, stage_s, log, **env))
         return started[-1]
 
     yield start

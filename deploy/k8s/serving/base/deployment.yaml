@@ -56,13 +56,11 @@ spec:
             - configMapRef:
                 name: omniskel-config
           env:
-            # Bearer keys for the API (comma-separated). Create the Secret first (deploy/README.md); health and
-            # metrics endpoints stay open without a key.
-            - name: OMNISKEL_API_KEYS
-              valueFrom:
-                secretKeyRef:
-                  name: omniskel-api-keys
-                  key: keys
+            # Bearer keys for the API, one per line, from the omniskel-api-keys Secret (required: pods do not
+            # start without it). The server re-reads the file when the Secret changes: keys rotate without a
+            # restart. Health and metrics endpoints stay open without a key.
+            - name: OMNISKEL_API_KEYS_FILE
+              value: /etc/omniskel/keys/keys
           # Held until the model bundle is loaded and warmed up: gRPC health "readiness" turns SERVING only then,
           # so this also proves the gRPC port serves. Budget: 30 x 10 s = 300 s.
           startupProbe:
@@ -80,7 +78,8 @@ spec:
             periodSeconds: 5
             timeoutSeconds: 3
             failureThreshold: 2
-          # Process and event loop alive; never touches the model, so a long batch doesn't restart the pod.
+          # Fails when queued work has seen no worker progress for OMNISKEL_WORKER_STALL_S (a hung worker);
+          # a long batch still beats (every stage), so it is no restart.
           livenessProbe:
             httpGet:
               path: /livez
@@ -107,7 +106,14 @@ spec:
           volumeMounts:
             - name: tmp
               mountPath: /tmp
+            - name: api-keys
+              mountPath: /etc/omniskel/keys
+              readOnly: true
       volumes:
         - name: tmp
           emptyDir:
             sizeLimit: 1Gi
+        - name: api-keys
+          secret:
+            secretName: omniskel-api-keys
+            optional: false
