@@ -74,6 +74,7 @@ class JobService:
         self.store = store if store is not None else open_store(settings)
         self.worker = f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(4)}"
         self._running: dict[str, asyncio.Task] = {}
+        self._finished: dict[str, asyncio.Event] = {}  # set when a job this replica ran is stored (result waits)
         self._wake = asyncio.Event()
         self._consumer: asyncio.Task | None = None
 
@@ -124,9 +125,19 @@ class JobService:
             )
         return job
 
-    async def result(self, job_id: str, owner: str) -> MotionFile:
-        """The finished job's file; its error when it failed; 409 while it runs."""
+    async def result(self, job_id: str, owner: str, wait_s: float = 0.0) -> MotionFile:
+        """The finished job's file; its error when it failed; 409 while it runs (after waiting up to wait_s for
+        it to finish: at once when this replica runs it, else by polling the store every IDLE_POLL_S)."""
         job = await self.get(job_id, owner)
+        deadline = time.monotonic() + wait_s
+        while job.state in ("queued", "running") and time.monotonic() < deadline:
+            pause = min(IDLE_POLL_S, deadline - time.monotonic())
+            if job_id in self._running:  # ours: woken when its result is stored
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._finished.setdefault(job_id, asyncio.Event()).wait(), pause)
+            else:
+                await asyncio.sleep(pause)
+            job = await self.get(job_id, owner)
         if job.error is not None:
             raise ServiceError.from_dict(job.error)
         if job.state != "done" or job.meta is None:
@@ -208,6 +219,9 @@ class JobService:
             await asyncio.to_thread(self.store.finish, job, data)
         finally:
             self._running.pop(job.id, None)
+            finished = self._finished.pop(job.id, None)
+            if finished is not None:
+                finished.set()
 
     async def _keep(self, job: JobRecord, stop: asyncio.Event) -> None:
         """Renew the claim, record the stage and notice a DELETE made on another replica, every KEEP_EVERY_S."""

@@ -11,7 +11,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from fastapi import Depends, FastAPI, Header, Request
+from fastapi import Depends, FastAPI, Header, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse, Response
@@ -347,9 +347,12 @@ def create_app(runtime: Runtime) -> FastAPI:
         tags=["jobs"],
     )
     async def job_result(
-        request: Request, job_id: str, authorization: str | None = Header(None, include_in_schema=False)
+        request: Request,
+        job_id: str,
+        wait_s: float = Query(0.0, ge=0, le=60, description="Wait up to this long for an unfinished job (else 409)."),
+        authorization: str | None = Header(None, include_in_schema=False),
     ) -> Response:
-        motion = await runtime.jobs.result(job_id, runtime.owner_of(authorization))
+        motion = await until_disconnect(request, runtime.jobs.result(job_id, runtime.owner_of(authorization), wait_s))
         request.scope["state"]["format"] = motion.format
         return file_response(motion)
 

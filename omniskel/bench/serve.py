@@ -129,9 +129,10 @@ def _server_timing(response: httpx.Response) -> dict[str, float]:
 
 
 def _job_round_trips(client: httpx.Client, count: int, body: dict[str, Any]) -> dict[str, Any]:
-    """`count` jobs one after another: submit, poll every JOB_POLL_S, fetch. Overhead = the round trip minus
-    the generation's own total (its Server-Timing), per job; the same for POST /v1/generate for comparison."""
-    job_over, sync_over, trips = [], [], []
+    """`count` jobs one after another, each twice: submit then poll every JOB_POLL_S then fetch, and submit then
+    one waiting fetch (`/result?wait_s=`). Overhead = the round trip minus the generation's own total (its
+    Server-Timing), per job; the same for POST /v1/generate for comparison."""
+    job_over, wait_over, sync_over, trips = [], [], [], []
     for n in range(count):
         seeded = {**body, "seed": 50_000 + n}
         started = time.perf_counter()
@@ -142,6 +143,10 @@ def _job_round_trips(client: httpx.Client, count: int, body: dict[str, Any]) -> 
         trips.append(time.perf_counter() - started)
         job_over.append(trips[-1] - _server_timing(result)["total"])
         started = time.perf_counter()
+        status_url = client.post("/v1/jobs", json=seeded).raise_for_status().json()["status_url"]
+        waited = client.get(status_url + "/result", params={"wait_s": 60}).raise_for_status()
+        wait_over.append(time.perf_counter() - started - _server_timing(waited)["total"])
+        started = time.perf_counter()
         sync = client.post("/v1/generate", json=seeded).raise_for_status()
         sync_over.append(time.perf_counter() - started - _server_timing(sync)["total"])
     return {
@@ -149,6 +154,8 @@ def _job_round_trips(client: httpx.Client, count: int, body: dict[str, Any]) -> 
         "round_trip_p50_s": _percentile(trips, 0.5),
         "job_overhead_p50_ms": 1000 * _percentile(job_over, 0.5),
         "job_overhead_p95_ms": 1000 * _percentile(job_over, 0.95),
+        "waiting_job_overhead_p50_ms": 1000 * _percentile(wait_over, 0.5),
+        "waiting_job_overhead_p95_ms": 1000 * _percentile(wait_over, 0.95),
         "generate_overhead_p50_ms": 1000 * _percentile(sync_over, 0.5),
     }
 
@@ -293,7 +300,9 @@ def format_report(result: dict[str, Any]) -> str:
         j = result["jobs"]
         lines.append(
             f"jobs ({result['store']} store) x{j['count']}: round trip p50 {j['round_trip_p50_s'] * 1000:.1f} ms, "
-            f"overhead over the generation p50 {j['job_overhead_p50_ms']:.1f} ms (p95 {j['job_overhead_p95_ms']:.1f}); "
+            f"overhead over the generation p50 {j['job_overhead_p50_ms']:.1f} ms (p95 {j['job_overhead_p95_ms']:.1f}) "
+            f"polling every {JOB_POLL_S * 1000:g} ms, {j['waiting_job_overhead_p50_ms']:.1f} ms "
+            f"(p95 {j['waiting_job_overhead_p95_ms']:.1f}) with /result?wait_s; "
             f"POST /v1/generate's own overhead p50 {j['generate_overhead_p50_ms']:.1f} ms"
         )
     for name, goal in result.get("goals", {}).items():

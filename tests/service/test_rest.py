@@ -249,3 +249,12 @@ def test_api_keys_and_cors(start_server, tiny_pipeline, tmp_path):
             "/v1/generate", headers={"Origin": "http://evil.test", "Access-Control-Request-Method": "POST"}
         )
         assert "access-control-allow-origin" not in other.headers
+
+
+def test_a_result_request_can_wait_for_its_job(tiny_server):
+    with tiny_server.client() as c:
+        url = c.post("/v1/jobs", json={**BODY, "format": "bvh", "seed": 77}).json()["status_url"]
+        waited = c.get(url + "/result", params={"wait_s": 30})
+        assert waited.status_code == 200 and waited.headers["x-omniskel-seed"] == "77"
+        assert waited.content == c.post("/v1/generate", json={**BODY, "format": "bvh", "seed": 77}).content
+        assert c.get(url + "/result", params={"wait_s": 61}).status_code == 422
