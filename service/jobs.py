@@ -130,14 +130,16 @@ class JobService:
         it to finish: at once when this replica runs it, else by polling the store every IDLE_POLL_S)."""
         job = await self.get(job_id, owner)
         deadline = time.monotonic() + wait_s
-        while job.state in ("queued", "running") and time.monotonic() < deadline:
-            pause = min(IDLE_POLL_S, deadline - time.monotonic())
-            if job_id in self._running:  # ours: woken when its result is stored
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(self._finished.setdefault(job_id, asyncio.Event()).wait(), pause)
-            else:
-                await asyncio.sleep(pause)
-            job = await self.get(job_id, owner)
+        if job.state in ("queued", "running") and wait_s > 0:
+            finished = self._finished.setdefault(job_id, asyncio.Event())  # set if this replica runs it
+            try:
+                while job.state in ("queued", "running") and time.monotonic() < deadline:
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(finished.wait(), min(IDLE_POLL_S, deadline - time.monotonic()))
+                    job = await self.get(job_id, owner)
+            finally:
+                if self._finished.get(job_id) is finished:
+                    del self._finished[job_id]
         if job.error is not None:
             raise ServiceError.from_dict(job.error)
         if job.state != "done" or job.meta is None:
@@ -224,8 +226,13 @@ class JobService:
                 finished.set()
 
     async def _keep(self, job: JobRecord, stop: asyncio.Event) -> None:
-        """Renew the claim, record the stage and notice a DELETE made on another replica, every KEEP_EVERY_S."""
-        while not stop.is_set():
+        """Renew the claim, record the stage and notice a DELETE made on another replica, every KEEP_EVERY_S (the
+        first beat one period in: the claim is fresh, and a short job then costs the store nothing more)."""
+        while True:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), KEEP_EVERY_S)
+            if stop.is_set():
+                return
             try:
                 wanted = await asyncio.to_thread(self.store.keep, job.id, self.worker, job.stage)
             except Exception as exc:
@@ -233,8 +240,6 @@ class JobService:
                 wanted = True
             if not wanted and job.id in self._running:
                 self._running[job.id].cancel("user")
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(stop.wait(), KEEP_EVERY_S)
 
     async def _give_back(self, job: JobRecord, stop: asyncio.Event, keeper: asyncio.Task) -> None:
         stop.set()

@@ -103,13 +103,16 @@ class RedisStore:
             if fields.get("cancel_requested") == "1":  # cancelled while its replica died with it
                 self._settle_cancelled(data["id"], entry)
                 continue
-            self.r.hset(key, mapping={"entry": entry, "claimed_by": worker})
-            self.r.hincrby(key, "attempts", 1)
-            return _record(data["id"], self.r.hgetall(key))
+            pipe = self.r.pipeline(transaction=False)  # one round trip
+            pipe.hset(key, mapping={"entry": entry, "claimed_by": worker})
+            pipe.hincrby(key, "attempts", 1)
+            pipe.hgetall(key)
+            return _record(data["id"], pipe.execute()[-1])
 
-    def _ack(self, entry: str, job_id: str) -> None:
+    def _ack(self, entry: str, job_id: str, owner: str | None = None) -> None:
         """The job is finished: off the queue and out of its owner's share."""
-        owner = self.r.hget(_job_key(job_id), "owner")
+        if owner is None:
+            owner = self.r.hget(_job_key(job_id), "owner")
         pipe = self.r.pipeline()
         pipe.xack(QUEUE, GROUP, entry)
         pipe.xdel(QUEUE, entry)
@@ -136,20 +139,22 @@ class RedisStore:
         key = _job_key(job.id)
         fields = {"state": job.state, "stage": job.stage, "finished_at": json.dumps(job.finished_at)}
         fields.update({name: json.dumps(getattr(job, name)) for name in ("meta", "error")})
-        keep_s = int(self.limits.ttl_s + self.limits.tombstone_s)
         if result is not None:
             self.raw.set(_result_key(job.id), result, ex=int(self.limits.ttl_s) + 60)  # the sweep drops it first
             fields["result_bytes"] = str(len(result))
-            if self.r.zadd(RESULTS, {job.id: job.finished_at}):  # counted once, also when a job ran twice
-                self.r.incrby(RESULT_BYTES, len(result))
-        pipe = self.r.pipeline()
+        pipe = self.r.pipeline()  # one round trip: the outcome, its index entry, and what the ack needs
+        if result is not None:
+            pipe.zadd(RESULTS, {job.id: job.finished_at})
         pipe.hset(key, mapping=fields)
         pipe.hdel(key, "claimed_by")
-        pipe.expire(key, keep_s)
-        pipe.execute()
-        entry = self.r.hget(key, "entry")
+        pipe.expire(key, int(self.limits.ttl_s + self.limits.tombstone_s))
+        pipe.hmget(key, "entry", "owner")
+        replies = pipe.execute()
+        entry, owner = replies[-1]
+        if result is not None and replies[0]:  # newly indexed: counted once, also when a job ran twice
+            self.r.incrby(RESULT_BYTES, len(result))
         if entry is not None:
-            self._ack(entry, job.id)
+            self._ack(entry, job.id, owner)
 
     def release(self, job_id: str) -> None:
         key = _job_key(job_id)
