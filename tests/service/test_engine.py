@@ -222,3 +222,30 @@ def test_warmup_runs_one_generation_per_bucket_before_ready():
     fake, states = run(main())
     assert len(fake.batches) == 3
     assert states[:2] == ["warming", "ready"]
+
+
+class DeviceErrorPipeline(FakePipeline):
+    """Every batch holding a "cuda" text fails as a sticky CUDA error does."""
+
+    def generate(self, requests, on_stage=None, should_cancel=None):
+        if any("cuda" in r.text for r in requests):
+            raise RuntimeError("CUDA error: an illegal memory access was encountered")
+        return super().generate(requests, on_stage, should_cancel)
+
+
+def test_repeated_device_errors_fail_the_engine_and_other_errors_do_not():
+    async def main():
+        engine = await started(DeviceErrorPipeline(), max_wait_ms=0, device_errors_fatal_after=2)
+        with pytest.raises(ServiceError):
+            await engine.generate(req("poison"))  # an ordinary bug: not a device error
+        with pytest.raises(ServiceError):
+            await engine.generate(req("cuda"))
+        after_one = engine.state
+        with pytest.raises(ServiceError) as info:
+            await engine.generate(req("cuda"))
+        state = engine.state
+        await engine.close()
+        return after_one, state, info.value
+
+    after_one, state, error = run(main())
+    assert after_one == "ready" and state == "failed" and error.kind is errors.INTERNAL

@@ -258,3 +258,19 @@ def test_a_result_request_can_wait_for_its_job(tiny_server):
         assert waited.status_code == 200 and waited.headers["x-omniskel-seed"] == "77"
         assert waited.content == c.post("/v1/generate", json={**BODY, "format": "bvh", "seed": 77}).content
         assert c.get(url + "/result", params={"wait_s": 61}).status_code == 422
+
+
+def test_an_unexpected_exception_marks_the_job_failed(start_server, tiny_pipeline, monkeypatch):
+    from omniskel.service import jobs
+
+    async def broken(*args, **kwargs):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(jobs, "generate_file", broken)
+    server = start_server(pipeline=tiny_pipeline, warmup=False)
+    with server.client() as c:
+        url = c.post("/v1/jobs", json=BODY).json()["status_url"]
+        result = c.get(url + "/result", params={"wait_s": 10})
+        assert result.status_code == 500 and result.json()["error"]["code"] == "internal"
+        status = c.get(url).json()
+        assert status["status"] == "failed" and status["error"]["code"] == "internal"
