@@ -25,7 +25,7 @@ from .errors import ServiceError
 from .metrics import Metrics
 from .request_to_file import generate_file, parse_body
 from .settings import Settings
-from .store import JobRecord, JobStore, OwnerQuotaError, StoreFullError, open_store
+from .store import UNFINISHED, JobRecord, JobStore, OwnerQuotaError, StoreFullError, open_store
 
 log = logging.getLogger("omniskel.jobs")
 
@@ -130,10 +130,10 @@ class JobService:
         it to finish: at once when this replica runs it, else by polling the store every IDLE_POLL_S)."""
         job = await self.get(job_id, owner)
         deadline = time.monotonic() + wait_s
-        if job.state in ("queued", "running") and wait_s > 0:
+        if job.state in UNFINISHED and wait_s > 0:
             finished = self._finished.setdefault(job_id, asyncio.Event())  # set if this replica runs it
             try:
-                while job.state in ("queued", "running") and time.monotonic() < deadline:
+                while job.state in UNFINISHED and time.monotonic() < deadline:
                     with contextlib.suppress(TimeoutError):
                         await asyncio.wait_for(finished.wait(), min(IDLE_POLL_S, deadline - time.monotonic()))
                     job = await self.get(job_id, owner)
