@@ -22,6 +22,14 @@ from omniskel.model.errors import describe
 # keep the message and the field violations well below that.
 GRPC_MESSAGE_CHARS = 512
 GRPC_DETAILS_BUDGET = 3000
+# Any error, both protocols: one oversized body must not turn into megabytes of error details.
+MAX_DETAILS = 20
+MAX_MESSAGE_CHARS = 1024
+MAX_LOC_PART_CHARS = 128
+
+
+def _clip(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 @dataclass(frozen=True)
@@ -42,12 +50,15 @@ METHOD_NOT_ALLOWED = ErrorKind("method_not_allowed", 405, grpc.StatusCode.UNIMPL
 GONE = ErrorKind("gone", 410, grpc.StatusCode.NOT_FOUND)
 CONFLICT = ErrorKind("conflict", 409, grpc.StatusCode.FAILED_PRECONDITION)
 QUEUE_FULL = ErrorKind("queue_full", 429, grpc.StatusCode.RESOURCE_EXHAUSTED)
+QUOTA_EXCEEDED = ErrorKind("quota_exceeded", 429, grpc.StatusCode.RESOURCE_EXHAUSTED)  # one key's share is used up
 NOT_READY = ErrorKind("not_ready", 503, grpc.StatusCode.UNAVAILABLE)
 DRAINING = ErrorKind("draining", 503, grpc.StatusCode.UNAVAILABLE)
 OUT_OF_MEMORY = ErrorKind("out_of_memory", 503, grpc.StatusCode.UNAVAILABLE)
 DEADLINE_EXCEEDED = ErrorKind("deadline_exceeded", 504, grpc.StatusCode.DEADLINE_EXCEEDED)
 CANCELLED = ErrorKind("cancelled", 499, grpc.StatusCode.CANCELLED)  # 499: nginx's "client closed request"
 INTERNAL = ErrorKind("internal", 500, grpc.StatusCode.INTERNAL)  # a server fault, never the caller's input
+NOT_QUEUED = ErrorKind("not_queued", 429, grpc.StatusCode.UNAVAILABLE)  # the job store could not take the job
+KINDS = {kind.code: kind for kind in list(globals().values()) if isinstance(kind, ErrorKind)}
 
 
 class ServiceError(Exception):
@@ -60,10 +71,21 @@ class ServiceError(Exception):
         details: list[dict[str, Any]] | None = None,
         retry_after_s: int | None = None,
     ):
+        message = _clip(message, MAX_MESSAGE_CHARS)
         super().__init__(message)
         self.kind = kind
         self.message = message
-        self.details = [{"loc": [str(p) for p in d["loc"]], "msg": str(d["msg"])} for d in details or []]
+        details = list(details or [])
+        kept = details if len(details) <= MAX_DETAILS else details[: MAX_DETAILS - 1]
+        self.details = [
+            {
+                "loc": [_clip(str(p), MAX_LOC_PART_CHARS) for p in d["loc"]],
+                "msg": _clip(str(d["msg"]), MAX_MESSAGE_CHARS),
+            }
+            for d in kept
+        ]
+        if len(kept) < len(details):
+            self.details.append({"loc": [], "msg": f"... and {len(details) - len(kept)} more problems"})
         self.retry_after_s = retry_after_s
 
     @property
@@ -77,6 +99,14 @@ class ServiceError(Exception):
 
     def headers(self) -> dict[str, str]:
         return {"Retry-After": str(self.retry_after_s)} if self.retry_after_s is not None else {}
+
+    def as_dict(self) -> dict[str, Any]:
+        """The error as stored with a job (from_dict turns it back)."""
+        return {"code": self.code, "message": self.message, "details": self.details}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ServiceError:
+        return cls(KINDS.get(data["code"], INTERNAL), data["message"], data["details"])
 
     def grpc_status(self, request_id: str | None) -> grpc.Status:
         """The rich gRPC status (google.rpc.Status with BadRequest + ErrorInfo) for context.abort_with_status."""

@@ -24,6 +24,7 @@ from . import errors
 from .errors import ServiceError, invalid_request
 from .grpc_gen import motion_pb2, motion_pb2_grpc
 from .jobs import progress_of
+from .logs import request_context
 from .request_to_file import generate_file, parse_body
 from .runtime import Runtime, request_id
 
@@ -85,12 +86,9 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
     def __init__(self, runtime: Runtime):
         self.runtime = runtime
 
-    def _begin(self, context: grpc.aio.ServicerContext) -> str:
-        metadata = dict(context.invocation_metadata() or ())
-        rid = request_id(metadata.get("x-request-id"))
+    def _authorize(self, metadata: dict[str, str]) -> None:
         if not self.runtime.authorized(metadata.get("authorization")):
             raise ServiceError(errors.UNAUTHORIZED, "missing or invalid API key (metadata authorization: Bearer <key>)")
-        return rid
 
     def _deadline(self, context: grpc.aio.ServicerContext) -> float | None:
         remaining = context.time_remaining()
@@ -103,21 +101,33 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
         """What Generate and GenerateStream share: authorise and parse, turn a ServiceError raised anywhere in
         the call into its rich status, and count the call in the request metrics."""
         started, call, code = time.monotonic(), _Call(), grpc.StatusCode.OK
-        try:
-            call.rid = self._begin(context)
-            call.body = parse_body(request_to_body(request))
-            call.fmt = call.body.format or DEFAULT_FORMAT
-            yield call
-        except ServiceError as exc:
-            code = exc.kind.grpc_status
-            await context.abort_with_status(exc.grpc_status(call.rid))
-        except asyncio.CancelledError:
-            code = grpc.StatusCode.CANCELLED
-            raise
-        finally:
-            labels = ("grpc", route, code.name, call.fmt)
-            self.runtime.metrics.requests.labels(*labels).inc()
-            self.runtime.metrics.request_duration.labels(*labels).observe(time.monotonic() - started)
+        metadata = dict(context.invocation_metadata() or ())
+        call.rid = request_id(metadata.get("x-request-id"))
+        with request_context(call.rid):
+            try:
+                self._authorize(metadata)
+                call.body = parse_body(request_to_body(request))
+                call.fmt = call.body.format or DEFAULT_FORMAT
+                with self.runtime.quota(self.runtime.owner_of(metadata.get("authorization"))):
+                    yield call
+            except ServiceError as exc:
+                code = exc.kind.grpc_status
+                await context.abort_with_status(exc.grpc_status(call.rid))
+            except asyncio.CancelledError:
+                code = grpc.StatusCode.CANCELLED
+                raise
+            except Exception:  # a bug, not the caller's input: INTERNAL with the request id, counted as an error
+                log.exception("unhandled error in %s", route)
+                code = grpc.StatusCode.INTERNAL
+                internal = ServiceError(errors.INTERNAL, f"internal server error (request id {call.rid})")
+                await context.abort_with_status(internal.grpc_status(call.rid))
+            finally:
+                elapsed = time.monotonic() - started
+                labels = ("grpc", route, code.name, call.fmt)
+                self.runtime.metrics.requests.labels(*labels).inc()
+                self.runtime.metrics.request_duration.labels(*labels).observe(elapsed)
+                summary = {"method": route, "status": code.name, "duration_ms": round(elapsed * 1000, 2)}
+                log.info("request", extra={**summary, "format": call.fmt, "model_id": self.runtime.engine.model_id})
 
     async def Generate(self, request, context):
         async with self._generation("Generate", request, context) as call:
@@ -149,7 +159,7 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
 
     async def ListPresets(self, request, context):
         try:
-            self._begin(context)
+            self._authorize(dict(context.invocation_metadata() or ()))
         except ServiceError as exc:
             await context.abort_with_status(exc.grpc_status(None))
         descriptions = preset_descriptions()
@@ -185,11 +195,14 @@ class HealthBridge:
         asyncio.get_running_loop().create_task(self.set_ready(state == "ready"))
 
 
-async def create_server(runtime: Runtime) -> tuple[grpc.aio.Server, int]:
-    """Build and start the gRPC server on settings.host:grpc_port; returns it and the bound port."""
+async def create_server(runtime: Runtime, host: str) -> tuple[grpc.aio.Server, int]:
+    """Build and start the gRPC server on host:grpc_port; returns it and the bound port."""
     settings = runtime.settings
     limit = max(settings.max_body_bytes, 4096)
-    server = grpc.aio.server(options=[("grpc.max_receive_message_length", limit), ("grpc.so_reuseport", 0)])
+    server = grpc.aio.server(
+        options=[("grpc.max_receive_message_length", limit), ("grpc.so_reuseport", 0)],
+        maximum_concurrent_rpcs=settings.max_grpc_streams,
+    )
     motion_pb2_grpc.add_MotionServiceServicer_to_server(MotionServicer(runtime), server)
     health_servicer = health.aio.HealthServicer()
     health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)
@@ -200,6 +213,6 @@ async def create_server(runtime: Runtime) -> tuple[grpc.aio.Server, int]:
     if settings.grpc_reflection:
         names = (SERVICE_NAME, health_pb2.DESCRIPTOR.services_by_name["Health"].full_name, reflection.SERVICE_NAME)
         reflection.enable_server_reflection(names, server)
-    port = server.add_insecure_port(f"{settings.host}:{settings.grpc_port}")
+    port = server.add_insecure_port(f"{host}:{settings.grpc_port}")
     await server.start()
     return server, port

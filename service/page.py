@@ -19,6 +19,9 @@ from starlette.staticfiles import StaticFiles
 WEB = Path(__file__).with_name("web")
 STATIC_URL = "/static"
 SWAGGER_UI = f"{STATIC_URL}/vendor/swagger-ui"
+# The pages and their static files are open without an API key: they hold no data, and the page asks for a key
+# (kept for the tab only) when the API answers 401.
+PAGE_PATHS = ("/", "/docs")
 
 
 def add_page(app: FastAPI) -> None:
@@ -26,11 +29,11 @@ def add_page(app: FastAPI) -> None:
     The app must be created with docs_url=None, so FastAPI does not add its CDN-loading /docs."""
     app.mount(STATIC_URL, GZipMiddleware(StaticFiles(directory=WEB), compresslevel=6), name="static")
 
-    @app.get("/", include_in_schema=False)
+    @app.get(PAGE_PATHS[0], include_in_schema=False)
     async def playground() -> FileResponse:
         return FileResponse(WEB / "index.html", media_type="text/html")
 
-    @app.get("/docs", include_in_schema=False)
+    @app.get(PAGE_PATHS[1], include_in_schema=False)
     async def docs() -> HTMLResponse:
         html = get_swagger_ui_html(
             openapi_url=app.openapi_url or "/openapi.json",

@@ -11,7 +11,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from fastapi import Depends, FastAPI, Header, Request
+from fastapi import Depends, FastAPI, Header, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse, Response
@@ -27,7 +27,8 @@ from omniskel.model.skeleton import preset_descriptions, presets, skeleton_json_
 
 from . import errors
 from .errors import ErrorResponse, ServiceError, invalid_request
-from .jobs import PROGRESS_STAGES
+from .jobs import PROGRESS_STAGES, job_status
+from .logs import request_context
 from .page import add_page
 from .request_to_file import GenerateBody, generate_file, negotiate_format
 from .runtime import Runtime, request_id
@@ -98,21 +99,26 @@ class EdgeMiddleware:
                     raise _BodyTooLargeError
             return message
 
-        try:
-            await self.app(scope, receive_limited, send_wrapper)
-        except _BodyTooLargeError:
-            if not status["sent"]:
-                await _error_response(too_large, rid)(scope, receive, send_wrapper)
-        finally:
-            self._observe(scope, status["code"], started)
+        with request_context(rid):
+            try:
+                await self.app(scope, receive_limited, send_wrapper)
+            except _BodyTooLargeError:
+                if not status["sent"]:
+                    await _error_response(too_large, rid)(scope, receive, send_wrapper)
+            finally:
+                self._observe(scope, status["code"], started)
 
     def _observe(self, scope: Scope, code: int, started: float) -> None:
+        """Metrics and the request's log line (route, method, status, duration, model id; never the body)."""
         route = scope.get("route")
         path = getattr(route, "path", None) or "unmatched"
         fmt = scope.get("state", {}).get("format", "")
         labels = ("http", path, str(code), fmt)
+        elapsed = time.monotonic() - started
         self.runtime.metrics.requests.labels(*labels).inc()
-        self.runtime.metrics.request_duration.labels(*labels).observe(time.monotonic() - started)
+        self.runtime.metrics.request_duration.labels(*labels).observe(elapsed)
+        summary = {"route": path, "method": scope["method"], "status": code, "duration_ms": round(elapsed * 1000, 2)}
+        log.info("request", extra={**summary, "format": fmt, "model_id": self.runtime.engine.model_id})
 
 
 class _BodyTooLargeError(Exception):
@@ -245,11 +251,13 @@ def create_app(runtime: Runtime) -> FastAPI:
             )
         return seconds
 
-    auth = [Depends(require_key)] if runtime.api_keys else []
+    auth = [Depends(require_key)] if settings.auth_enabled else []
     body_errors = (
-        _err(401, 406, 413, 415, 422, 429, 503, 504) if runtime.api_keys else _err(406, 413, 415, 422, 429, 503, 504)
+        _err(401, 406, 413, 415, 422, 429, 503, 504)
+        if settings.auth_enabled
+        else _err(406, 413, 415, 422, 429, 503, 504)
     )
-    read_errors = _err(401) if runtime.api_keys else {}
+    read_errors = _err(401) if settings.auth_enabled else {}
 
     # ---- generation ------------------------------------------------------------------------------------------
 
@@ -287,11 +295,13 @@ def create_app(runtime: Runtime) -> FastAPI:
         body: GenerateBody,
         accept: str | None = Header(None),
         x_omniskel_deadline_s: str | None = Header(None, description="Shorten the server's deadline (seconds)."),
+        authorization: str | None = Header(None, include_in_schema=False),
     ) -> Response:
         fmt = negotiate_format(body.format, accept)
         request.scope["state"]["format"] = fmt
         deadline = deadline_of(x_omniskel_deadline_s)
-        motion = await until_disconnect(request, generate_file(engine, body, fmt, deadline_s=deadline))
+        with runtime.quota(runtime.owner_of(authorization)):
+            motion = await until_disconnect(request, generate_file(engine, body, fmt, deadline_s=deadline))
         return file_response(motion)
 
     # ---- async jobs ------------------------------------------------------------------------------------------
@@ -308,12 +318,17 @@ def create_app(runtime: Runtime) -> FastAPI:
         dependencies=[*auth, Depends(require_json)],
         tags=["jobs"],
     )
-    async def create_job(request: Request, body: GenerateBody, accept: str | None = Header(None)) -> JSONResponse:
+    async def create_job(
+        request: Request,
+        body: GenerateBody,
+        accept: str | None = Header(None),
+        authorization: str | None = Header(None, include_in_schema=False),
+    ) -> JSONResponse:
         fmt = negotiate_format(body.format, accept)
         if not engine.ready:  # refuse now rather than accept a job that fails at once
             kind = errors.DRAINING if engine.state in ("draining", "stopped") else errors.NOT_READY
             raise ServiceError(kind, f"not accepting requests: {engine.state_reason}")
-        job = runtime.jobs.submit(lambda on_stage: generate_file(engine, body, fmt, on_stage=on_stage))
+        job = await runtime.jobs.submit(runtime.owner_of(authorization), body, fmt)
         url = status_url(job.id)
         return JSONResponse({"id": job.id, "status_url": url}, status_code=202, headers={"Location": url})
 
@@ -324,8 +339,8 @@ def create_app(runtime: Runtime) -> FastAPI:
         dependencies=auth,
         tags=["jobs"],
     )
-    async def job_status(request: Request, job_id: str) -> dict:
-        return runtime.jobs.get(job_id).status(status_url(job_id))
+    async def get_job(job_id: str, authorization: str | None = Header(None, include_in_schema=False)) -> dict:
+        return job_status(await runtime.jobs.get(job_id, runtime.owner_of(authorization)), status_url(job_id))
 
     @app.get(
         "/v1/jobs/{job_id}/result",
@@ -334,14 +349,15 @@ def create_app(runtime: Runtime) -> FastAPI:
         dependencies=auth,
         tags=["jobs"],
     )
-    async def job_result(request: Request, job_id: str) -> Response:
-        job = runtime.jobs.get(job_id)
-        if job.result is not None:
-            request.scope["state"]["format"] = job.result.format
-            return file_response(job.result)
-        if job.error is not None:
-            raise job.error
-        raise ServiceError(errors.CONFLICT, f"job {job_id} is {job.state} (stage {job.stage}); poll its status_url")
+    async def job_result(
+        request: Request,
+        job_id: str,
+        wait_s: float = Query(0.0, ge=0, le=60, description="Wait up to this long for an unfinished job (else 409)."),
+        authorization: str | None = Header(None, include_in_schema=False),
+    ) -> Response:
+        motion = await until_disconnect(request, runtime.jobs.result(job_id, runtime.owner_of(authorization), wait_s))
+        request.scope["state"]["format"] = motion.format
+        return file_response(motion)
 
     @app.delete(
         "/v1/jobs/{job_id}",
@@ -350,10 +366,9 @@ def create_app(runtime: Runtime) -> FastAPI:
         dependencies=auth,
         tags=["jobs"],
     )
-    async def cancel_job(request: Request, job_id: str) -> dict:
-        job = runtime.jobs.cancel(job_id)
-        await asyncio.sleep(0)  # let the cancellation land before reporting
-        return job.status(status_url(job_id))
+    async def cancel_job(job_id: str, authorization: str | None = Header(None, include_in_schema=False)) -> dict:
+        job = await runtime.jobs.cancel(job_id, runtime.owner_of(authorization))
+        return job_status(job, status_url(job_id))
 
     # ---- catalogue -------------------------------------------------------------------------------------------
 
@@ -395,8 +410,12 @@ def create_app(runtime: Runtime) -> FastAPI:
 
     # ---- health and metrics (always open) ---------------------------------------------------------------------
 
-    async def live() -> dict:
-        return {"status": "alive"}
+    async def live(request: Request) -> dict | JSONResponse:
+        stalled = engine.stalled_s()
+        if stalled <= settings.worker_stall_s:
+            return {"status": "alive"}
+        stuck = ServiceError(errors.NOT_READY, f"the worker has made no progress on queued work for {stalled:.0f} s")
+        return _error_response(stuck, rid_of(request))
 
     async def ready(request: Request) -> JSONResponse:
         if engine.ready:
@@ -408,7 +427,9 @@ def create_app(runtime: Runtime) -> FastAPI:
         return Response(runtime.metrics.render(), media_type=runtime.metrics.content_type)
 
     for key in ("liveness", "oip_liveness"):
-        app.add_api_route(PROBE_PATHS[key], live, methods=["GET"], response_model=Health, tags=["health"])
+        app.add_api_route(
+            PROBE_PATHS[key], live, methods=["GET"], response_model=Health, responses=_err(503), tags=["health"]
+        )
     for key in ("readiness", "oip_readiness"):
         app.add_api_route(
             PROBE_PATHS[key], ready, methods=["GET"], response_model=Health, responses=_err(503), tags=["health"]

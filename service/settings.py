@@ -86,21 +86,59 @@ class Settings(BaseSettings):
     )
     default_deadline_s: float = Field(60.0, gt=0, description="Server deadline; a request may only shorten it.")
     drain_timeout_s: float = Field(30.0, ge=0, description="On SIGTERM, how long in-flight work may finish.")
-    oom_unready_after: int = Field(3, ge=1, description="Consecutive out-of-memory single requests → not ready.")
+    oom_unready_after: int = Field(
+        3, ge=1, description="Consecutive out-of-memory single requests → failed: not ready, the process exits 1."
+    )
+    device_errors_fatal_after: int = Field(
+        2, ge=1, description="Consecutive requests failed by a CUDA error → failed: not ready, the process exits 1."
+    )
+    worker_stall_s: float = Field(
+        120.0, gt=0, description="Liveness fails when queued work has seen no worker progress for this long."
+    )
 
     # HTTP limits and jobs
     max_body_bytes: int = Field(64 * 1024, ge=1024, description="Larger request bodies get 413.")
+    max_connections: int = Field(1000, ge=1, description="Open HTTP connections beyond which new requests get 503.")
+    request_head_timeout_s: float = Field(
+        10.0, gt=0, description="A connection that has not sent a whole request head within this is closed."
+    )
+    max_grpc_streams: int = Field(256, ge=1, description="Concurrent gRPC calls; more get RESOURCE_EXHAUSTED.")
     job_ttl_s: float = Field(600.0, gt=0, description="How long finished async job results are kept.")
-    max_jobs: int = Field(1000, ge=1, description="Bound on the job store (oldest finished jobs go first).")
+    max_jobs: int = Field(1000, ge=1, description="Unfinished jobs the store holds; beyond that new jobs get 429.")
+    job_visibility_s: float = Field(
+        60.0, gt=0, description="A job claimed by a replica that stopped renewing it for this long is run again."
+    )
+    max_result_bytes: int = Field(64 * 1024 * 1024, ge=1, description="A job whose file is larger fails.")
+    max_total_result_bytes: int = Field(
+        1024 * 1024 * 1024, ge=1, description="Total size of stored results; past it the oldest are dropped (410)."
+    )
+
+    # the job store
+    store: str = Field(
+        "sqlite", description="Where jobs live: sqlite (a file in data_dir) or a redis://host:port/db URL (replicas)."
+    )
+    data_dir: Path = Field(
+        Path.home() / ".local" / "share" / "omniskel", description="The service's files (the SQLite job store)."
+    )
 
     # security
     api_keys: Annotated[list[str], NoDecode] = Field(
-        [], description="Accepted bearer keys (comma-separated); empty and no file = auth off."
+        [], description="Accepted bearer keys (comma-separated); empty and no file = auth off (loopback only)."
     )
-    api_keys_file: Path | None = Field(None, description="File with one API key per line (# comments allowed).")
+    api_keys_file: Path | None = Field(
+        None, description="File with one API key per line (# comments allowed), re-read when it changes."
+    )
+    allow_unauthenticated: bool = Field(
+        False, description="Serve without API keys on a non-loopback host (otherwise the server binds 127.0.0.1)."
+    )
+    max_concurrent_per_key: int = Field(8, ge=1, description="Generations one key may have in flight (else 429).")
+    max_queue_share: float = Field(
+        0.5, gt=0, le=1, description="Share of max_jobs one key's unfinished jobs may hold (else 429)."
+    )
     cors_origins: Annotated[list[str], NoDecode] = Field([], description="Allowed CORS origins; empty = CORS off.")
 
     log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="Log level.")
+    log_format: Literal["json", "text"] = Field("json", description="json: one object per line; text: for a terminal.")
 
     @field_validator("api_keys", "cors_origins", "length_buckets_s", mode="before")
     @classmethod
@@ -137,8 +175,13 @@ class Settings(BaseSettings):
         origin = f"{ENV_PREFIX}BUNDLE" if self.bundle is not None else "the bundled default"
         raise BundleNotFoundError(f"no model bundle at {path} ({origin}); {NO_BUNDLE_HINT}")
 
+    @property
+    def auth_enabled(self) -> bool:
+        """Keys are configured (an empty key file still counts: every request is refused until it has one)."""
+        return bool(self.api_keys) or self.api_keys_file is not None
+
     def all_api_keys(self) -> list[str]:
-        """Keys from the env list plus the key file; empty means the API is open."""
+        """Keys from the env list plus the key file, as they are now."""
         keys = list(self.api_keys)
         if self.api_keys_file is not None:
             for line in self.api_keys_file.read_text().splitlines():
