@@ -33,6 +33,7 @@ class RigReport:
     rig: UserRig
     mapping: RigMapping
     skeleton: Skeleton  # canonical joints with the rig's bone lengths and rest directions
+    turn: np.ndarray  # (3, 3) rotation about Y from the rig's frame (metres, Y up) to the skeleton's (facing +Z)
     rest_pose: dict[str, Any]  # {"kind": "T-pose" | "A-pose" | "other", "arm_angle_deg": float}
     warnings: tuple[str, ...]
 
@@ -96,8 +97,8 @@ def understand_rig(rig: UserRig, data: bytes, joint_map: dict[str, str] | None =
     yaw = -float(np.degrees(np.arctan2(turn[0, 2], turn[0, 0])))
     if abs(yaw) > 1.0:
         warnings.append(f"the rig faces {yaw:+.0f}° from +Z; its canonical skeleton is turned to face +Z")
-    return RigReport(rig_id=rig_id(data), rig=rig, mapping=mapping, skeleton=skeleton, rest_pose=rest_pose,
-                     warnings=tuple(warnings))  # fmt: skip
+    return RigReport(rig_id=rig_id(data), rig=rig, mapping=mapping, skeleton=skeleton, turn=turn,
+                     rest_pose=rest_pose, warnings=tuple(warnings))  # fmt: skip
 
 
 def inspect_rig(data: bytes, fmt: str, joint_map: dict[str, str] | None = None) -> RigReport:
