@@ -7,6 +7,11 @@ rotations on the rig's measured skeleton (rigid, as MRO's output is), so the can
 measured is the rig's own.
 """
 
+import base64
+import json
+import struct
+import warnings
+
 import numpy as np
 import pytest
 import torch
@@ -17,8 +22,10 @@ from omniskel.model.kinematics import forward_kinematics
 from omniskel.model.rig import inspect_rig
 from omniskel.model.rig.animate import animate_rig
 from omniskel.model.rig.mapping import canonical_positions
+from omniskel.model.rig.write import write_on_rig
 from omniskel.model.skeleton import presets
 
+from .test_export_formats import run_validator
 from .test_rig import MIXAMO, UE5, Gltf, a_pose, fingers_and_ends
 
 pytestmark = pytest.mark.timeout(60)
@@ -158,3 +165,132 @@ def test_mapped_joints_follow_the_motion_and_bones_keep_their_lengths(name):
                                rtol=1e-9)  # fmt: skip
     held = [j for j in range(len(rig.names)) if j not in motion.moving]
     np.testing.assert_allclose(np.abs((motion.rotations[:, held] * rig.rotations[held]).sum(-1)), 1.0, atol=1e-9)
+
+
+def assert_lengths_kept(rig, positions: np.ndarray) -> None:
+    """Every frame's bone lengths are the rig's rest ones, to what a file's float32 or 6 decimals hold (2 µm)."""
+    rest = bone_lengths(rig, rig.rest_matrices()[None, :, :3, 3])
+    assert np.abs(bone_lengths(rig, positions) - rest).max() * rig.metres_per_unit < 2e-6
+
+
+def rebound(rig: Gltf) -> bytes:
+    """The rig file with inverse bind matrices for every skin joint (the ones added by the helpers included), as
+    a valid skinned glTF has them: the inverse of each joint's rest world matrix."""
+    from omniskel.model.rig import read_rig
+
+    user = read_rig(rig.bytes(), "gltf")
+    world = dict(zip(user.nodes, user.rest_matrices(), strict=True))
+    skin = rig.doc["skins"][0]
+    ibm = np.stack([np.linalg.inv(world[n]) for n in skin["joints"]]).transpose(0, 2, 1).astype(np.float32)
+    doc = rig.doc
+    doc["buffers"].append(
+        {
+            "byteLength": ibm.nbytes,
+            "uri": "data:application/octet-stream;base64," + base64.b64encode(ibm.tobytes()).decode(),
+        }
+    )
+    doc["bufferViews"].append({"buffer": len(doc["buffers"]) - 1, "byteLength": ibm.nbytes})
+    doc["accessors"].append({"bufferView": len(doc["bufferViews"]) - 1, "componentType": 5126,
+                             "count": len(skin["joints"]), "type": "MAT4"})  # fmt: skip
+    skin["inverseBindMatrices"] = len(doc["accessors"]) - 1
+    for node in doc["nodes"]:  # the helpers' new leaves have "children": [], which glTF forbids
+        if node.get("children") == []:
+            del node["children"]
+    return json.dumps(doc).encode()
+
+
+def _written(name: str, fmt: str, fps: int = 20):
+    data = rebound(RIGS[name]())
+    report = inspect_rig(data, "gltf")
+    clip = MotionClip(positions=moving(report.skeleton), skeleton=report.skeleton)
+    motion = animate_rig(report, build_rig(clip, fps))
+    return report, clip, motion, write_on_rig(motion, data, fmt)
+
+
+@pytest.mark.parametrize("name", list(RIGS))
+def test_bvh_on_the_users_joints_read_back_with_bvhio(name, tmp_path):
+    with warnings.catch_warnings():  # bvhio imports pyglm under its deprecated name
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", PendingDeprecationWarning)
+        import bvhio
+    report, clip, motion, data = _written(name, "bvh")
+    rig = report.rig
+    path = tmp_path / "motion.bvh"
+    path.write_bytes(data)
+    root = bvhio.readAsHierarchy(str(path))
+    joints = {joint.Name: joint for joint, _, _ in root.layout()}
+    assert set(joints) == set(rig.names) and len(joints) == len(rig.names)
+    order = [joints[n] for n in rig.names]
+    for joint, p in zip(order, rig.parents, strict=True):
+        assert joint.Parent is (order[p] if p >= 0 else None)
+    positions = np.empty((motion.frames, len(rig.names), 3))
+    for f in range(motion.frames):
+        root.loadPose(f)
+        positions[f] = [list(j.PositionWorld) for j in order]
+    positions = positions @ rig.root_parent[:3, :3].T + rig.root_parent[:3, 3]  # BVH lives below the armature
+    error_mm = np.linalg.norm(on_canonical_frame(report, positions) - clip.positions, axis=-1) * 1000
+    assert error_mm.max() <= FIT_MM, error_mm.max()
+    assert_lengths_kept(rig, positions)
+
+
+def _gltf_file(data: bytes) -> tuple[dict, bytes]:
+    if data[:4] == b"glTF":
+        length = struct.unpack_from("<I", data, 12)[0]
+        return json.loads(data[20 : 20 + length]), data[28 + length :]
+    doc = json.loads(data)
+    return doc, base64.b64decode(doc["buffers"][0]["uri"].split(",", 1)[1])
+
+
+def _accessor(doc: dict, blob: bytes, index: int) -> np.ndarray:
+    acc = doc["accessors"][index]
+    width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}[acc["type"]]
+    start = doc["bufferViews"][acc["bufferView"]].get("byteOffset", 0) + acc.get("byteOffset", 0)
+    return np.frombuffer(blob, np.float32, acc["count"] * width, start).reshape(-1, width).astype(np.float64)
+
+
+def gltf_node_world(doc: dict, blob: bytes, animation: int) -> np.ndarray:
+    """(F, nodes, 4, 4) world matrices of every node, animated by `animation` at its keys (TRS with scale)."""
+    nodes, anim = doc["nodes"], doc["animations"][animation]
+    frames = len(_accessor(doc, blob, anim["samplers"][0]["input"]))
+    trs = {k: [np.tile(n.get(k, d), (frames, 1)).astype(float) for n in nodes]
+           for k, d in (("translation", [0, 0, 0]), ("rotation", [0, 0, 0, 1]), ("scale", [1, 1, 1]))}  # fmt: skip
+    for channel in anim["channels"]:
+        trs[channel["target"]["path"]][channel["target"]["node"]] = _accessor(
+            doc, blob, anim["samplers"][channel["sampler"]]["output"]
+        )
+    parent = {c: i for i, n in enumerate(nodes) for c in n.get("children", [])}
+    world = {}
+
+    def solve(i: int) -> np.ndarray:
+        if i not in world:
+            x, y, z, w = trs["rotation"][i].T
+            local = np.zeros((frames, 4, 4))
+            local[:, :3, :3] = np.stack([_matrix(q) for q in np.stack((w, x, y, z), -1)]) * trs["scale"][i][:, None]
+            local[:, :3, 3], local[:, 3, 3] = trs["translation"][i], 1.0
+            world[i] = solve(parent[i]) @ local if i in parent else local
+        return world[i]
+
+    return np.stack([solve(i) for i in range(len(nodes))], axis=1)
+
+
+@pytest.mark.parametrize("name", list(RIGS))
+def test_gltf_and_glb_are_the_users_file_with_one_animation_more(name, tmp_path):
+    files = {}
+    for fmt in ("glb", "gltf"):
+        report, clip, _, data = _written(name, fmt)
+        files[tmp_path / f"motion.{fmt}"] = data
+        (tmp_path / f"motion.{fmt}").write_bytes(data)
+    (tmp_path / "rig.gltf").write_bytes(rebound(RIGS[name]()))
+    for path, issues in zip([tmp_path / "rig.gltf", *files], run_validator([tmp_path / "rig.gltf", *files])):
+        assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, (path.name, issues["messages"])
+    source = json.loads(rebound(RIGS[name]()))
+    rig = report.rig
+    for data in files.values():
+        doc, blob = _gltf_file(data)
+        assert [n["name"] for n in doc["nodes"]] == [n["name"] for n in source["nodes"]]
+        assert doc["skins"][0]["joints"] == source["skins"][0]["joints"] and doc["meshes"] == source["meshes"]
+        assert doc["animations"][:-1] == source["animations"] and doc["animations"][-1]["name"] == "omniskel"
+        world = gltf_node_world(doc, blob, -1)[..., :3, 3][:, list(rig.nodes)]  # (F, J, 3) the skin's joints
+        error_mm = np.linalg.norm(on_canonical_frame(report, world) - clip.positions, axis=-1) * 1000
+        assert error_mm.max() <= FIT_MM, error_mm.max()
+        assert_lengths_kept(rig, world)
