@@ -18,6 +18,7 @@ from .motion_file import file_extensions, motion_file
 from .pipeline import GenerationResult, Pipeline
 from .request import DEFAULT_FPS, REQUEST_FIELDS, SAMPLING_FIELDS, GenerationRequest, RequestField, SamplingOptions
 from .rig import read_rig_file, understand_rig
+from .rig.write import check_output
 from .skeleton import SkeletonError, resolve_skeleton
 from .text_encoder import TextEncoderError
 
@@ -45,11 +46,14 @@ def load_skeleton_arg(skeleton: str | Path | None, preset: str | None, scale: fl
     return resolve_skeleton(spec)
 
 
-def rig_skeleton(rig: str | Path, skeleton: str | Path | None, preset: str | None, scale: float | None):
-    """The canonical Skeleton measured on a rig file (model/rig); --rig replaces --skeleton/--preset/--scale."""
+def rig_report(rig: str | Path, skeleton: str | Path | None, preset: str | None, scale: float | None, fmt: str):
+    """A rig file's report and bytes (model/rig): the motion is generated on its measured skeleton and written on
+    its own joints; --rig replaces --skeleton/--preset/--scale, and the format must be one a rig can be written in."""
     if skeleton is not None or preset is not None or scale is not None:
         raise SkeletonError([{"loc": ["rig"], "msg": "give --rig or --skeleton/--preset/--scale, not both"}])
-    return understand_rig(*read_rig_file(rig)).skeleton
+    user_rig, data = read_rig_file(rig)
+    check_output(user_rig, fmt)
+    return understand_rig(user_rig, data), data
 
 
 def generate_to_file(
@@ -68,17 +72,18 @@ def generate_to_file(
 ) -> dict[str, Any]:
     """Generate and write one motion; `request` holds the other GenerationRequest fields (duration_s, seed, …;
     sampling None: the bundle's defaults; `rig`: a rig file whose measured skeleton replaces skeleton/preset/scale,
-    the file still on the canonical joints). Returns {"out", the file's metadata (MotionFile.metadata: format,
+    and the file is written on its own joints). Returns {"out", the file's metadata (MotionFile.metadata: format,
     seed, frames, fps, …), "seconds", "timings"}. Raises SkeletonError / RequestError / ExportError / ValueError
     with the offending field."""
     start = time.perf_counter()
     fmt = output_format(out)
-    skel = rig_skeleton(rig, skeleton, preset, scale) if rig is not None else load_skeleton_arg(skeleton, preset, scale)
+    on_rig = rig_report(rig, skeleton, preset, scale, fmt) if rig is not None else None
+    skel = on_rig[0].skeleton if on_rig is not None else load_skeleton_arg(skeleton, preset, scale)
     pipe = pipeline or Pipeline.from_bundle(bundle)
     result = pipe.generate([GenerationRequest(text=text, skeleton=skel, sampling=sampling, **request)])[0]
     if not isinstance(result, GenerationResult):
         raise result
-    motion = motion_file(result, skel, fmt, fps)
+    motion = motion_file(result, skel, fmt, fps, rig=on_rig)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_bytes(motion.data)
@@ -128,9 +133,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="output file; its extension picks the format: " + ", ".join(sorted(file_extensions())))  # fmt: skip
     parser.add_argument("--rig", default=None,
                         help="your character's rig file (.bvh .gltf .glb .vrm .usda .usdc .usdz): the motion is "
-                             "generated on its measured bone lengths and rest pose, but the output file is still on "
-                             "the 22 canonical joints (writing onto your own joints comes next); instead of "
-                             "--skeleton/--preset/--scale; `omniskel rig inspect` shows the mapping")  # fmt: skip
+                             "generated on its measured bone lengths and rest pose and written on your own joints "
+                             "(names, hierarchy, rest offsets and rotations, units, up axis); --out .bvh for any rig, "
+                             ".glb/.gltf for a glTF rig (your own file with one animation added); USD and JSON on a "
+                             "rig are not written yet; instead of --skeleton/--preset/--scale; `omniskel rig inspect` "
+                             "shows the mapping")  # fmt: skip
     parser.add_argument("--skeleton", default=None, help="skeleton JSON file (GET /v1/skeletons/schema)")
     parser.add_argument("--preset", default=None, help="named skeleton instead of a file; omitted: default")
     parser.add_argument("--scale", type=float, default=None, help="uniform scale of the preset; omitted: 1")

@@ -9,8 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from .export import MotionClip, export, formats
+from .export import MotionClip, export, formats, get_format
+from .export.rig import build_rig
 from .pipeline import FPS, GenerationResult
+from .rig import RigReport, animate_rig, write_on_rig
 from .skeleton import Skeleton
 
 POSITIONS_FORMAT = "npy"  # the CLI's extra: joint positions only, (T, 22, 3) float32 at 20 fps
@@ -40,15 +42,24 @@ class MotionFile:
         return {key: getattr(self, key) for key in keys}
 
 
-def motion_file(result: GenerationResult, skeleton: Skeleton, fmt: str, fps: int = FPS) -> MotionFile:
-    """Write `result` (on `skeleton`) as `fmt` at `fps`. ExportError names a bad format or frame rate."""
-    if fmt == POSITIONS_FORMAT:
+def motion_file(
+    result: GenerationResult, skeleton: Skeleton, fmt: str, fps: int = FPS, rig: tuple[RigReport, bytes] | None = None
+) -> MotionFile:
+    """Write `result` (on `skeleton`) as `fmt` at `fps`; with `rig` (its report and the rig file's bytes, `skeleton`
+    being the report's), on the user's own joints. ExportError names a bad format or frame rate."""
+    clip = MotionClip(positions=result.positions, skeleton=skeleton, seed=result.seed, model=result.model_id)
+    if rig is not None:
+        report, rig_file = rig
+        motion = animate_rig(report, build_rig(clip, fps))
+        data, spec = write_on_rig(motion, rig_file, fmt), get_format(fmt)
+        written = {"data": data, "format": spec.name, "media_type": spec.media_type, "extension": spec.extension,
+                   "fps": motion.fps, "frames": motion.frames}  # fmt: skip
+    elif fmt == POSITIONS_FORMAT:
         buffer = io.BytesIO()
         np.save(buffer, result.positions)
         written = {"data": buffer.getvalue(), "format": fmt, "media_type": "application/octet-stream",
                    "extension": POSITIONS_EXTENSION, "fps": FPS, "frames": result.frames}  # fmt: skip
     else:
-        clip = MotionClip(positions=result.positions, skeleton=skeleton, seed=result.seed, model=result.model_id)
         exported = export(clip, fmt, fps)
         written = {"data": exported.data, "format": exported.format.name, "media_type": exported.format.media_type,
                    "extension": exported.format.extension, "fps": exported.fps, "frames": exported.frames}  # fmt: skip

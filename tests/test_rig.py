@@ -419,10 +419,22 @@ def test_generate_on_a_rig_uses_its_measured_skeleton(tmp_path):
                          capture_output=True, text=True, timeout=300)  # fmt: skip
     assert out.returncode == 0, out.stderr
     written = read_bvh(target)
-    assert sorted(written.names) == sorted(JOINT_NAMES)  # canonical joints out, for now (in depth-first order)
-    offsets = np.array([j.offset for j in written.joints])[1:] * 0.01  # cm; the root's offset is its rest height
-    expected = skeleton.offsets[[JOINT_NAMES.index(n) for n in written.names[1:]]]
+    user = read_rig(rig.read_bytes(), "gltf")
+    assert sorted(written.names) == sorted(user.names)  # the rig's own joints out (in depth-first order)
+    offsets = np.array([j.offset for j in written.joints])  # metres, as the rig file has them
+    expected = user.offsets[[user.names.index(n) for n in written.names]]
     assert np.abs(offsets - expected).max() < 1e-5
+    glb = tmp_path / "walk.glb"
+    out = subprocess.run([str(BIN), "generate", "--text", "a person walks", "--rig", str(rig), "--duration", "1",
+                          "--seed", "3", "--bundle", str(bundle), "--out", str(glb)],
+                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(glb.read_bytes()[20 : 20 + struct.unpack_from("<I", glb.read_bytes(), 12)[0]])
+    assert [n["name"] for n in doc["nodes"]] == [n["name"] for n in json.loads(rig.read_bytes())["nodes"]]
+    assert doc["animations"][-1]["name"] == "omniskel"
+    usd = subprocess.run([str(BIN), "generate", "--text", "x", "--rig", str(rig), "--bundle", str(bundle),
+                          "--out", str(tmp_path / "x.usda")], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert usd.returncode == 2 and "cannot be written on a rig" in usd.stderr and "Traceback" not in usd.stderr
     both = subprocess.run([str(BIN), "generate", "--text", "x", "--rig", str(rig), "--preset", "child",
                            "--bundle", str(bundle), "--out", str(tmp_path / "x.bvh")],
                           capture_output=True, text=True, timeout=300)  # fmt: skip

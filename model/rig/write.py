@@ -25,19 +25,30 @@ from ..export.fixed import format_fixed
 from ..export.rig import ExportError, quat_to_matrix_np
 from .animate import RigMotion
 from .gltf import GLB_JSON_CHUNK, glb_json
+from .rig import UserRig
 
 GLB_BIN_CHUNK = 0x004E4942
 FLOAT = 5126
 ANIMATION_NAME = "omniskel"
 
 
+OUTPUT_FORMATS = ("bvh", "glb", "gltf")  # USD on the user's rig: not yet
+
+
+def check_output(rig: UserRig, fmt: str) -> None:
+    """Refuse, before anything is generated, a format that cannot be written on this rig."""
+    if fmt not in OUTPUT_FORMATS:
+        raise ExportError([{"loc": ["format"], "msg": f"{fmt!r} cannot be written on a rig yet; use bvh, glb or gltf"}])
+    if fmt != "bvh" and rig.format not in ("glb", "gltf"):
+        raise ExportError(
+            [{"loc": ["format"], "msg": f"a {fmt} on your rig needs a glTF rig file (this is {rig.format})"}]
+        )
+
+
 def write_on_rig(motion: RigMotion, data: bytes, fmt: str) -> bytes:
-    """The file of format `fmt` (bvh, glb, gltf) on the user's rig; `data` is their rig file's bytes."""
-    if fmt == "bvh":
-        return write_rig_bvh(motion)
-    if fmt in ("glb", "gltf"):
-        return write_rig_gltf(motion, data, fmt)
-    raise ExportError([{"loc": ["format"], "msg": f"{fmt!r} cannot be written on a rig yet; use bvh, glb or gltf"}])
+    """The file of format `fmt` (one of OUTPUT_FORMATS) on the user's rig; `data` is their rig file's bytes."""
+    check_output(motion.rig, fmt)
+    return write_rig_bvh(motion) if fmt == "bvh" else write_rig_gltf(motion, data, fmt)
 
 
 def write_rig_bvh(motion: RigMotion) -> bytes:
@@ -116,10 +127,6 @@ def _read_gltf(data: bytes, fmt: str) -> tuple[dict[str, Any], bytes | None]:
 def write_rig_gltf(motion: RigMotion, data: bytes, fmt: str) -> bytes:
     """The user's glTF file (.glb or .gltf, from `data`) with the motion added as one more animation."""
     rig = motion.rig
-    if rig.format not in ("glb", "gltf") or rig.nodes is None:
-        raise ExportError(
-            [{"loc": ["format"], "msg": f"a {fmt} on your rig needs a glTF rig file (this is {rig.format})"}]
-        )
     doc, binary = _read_gltf(data, rig.format)
     parts = _buffers(doc, binary)
     chunks = [part + b"\0" * (-len(part) % 4) for part in parts]  # each buffer starts 4-byte aligned
