@@ -9,6 +9,7 @@ measured is the rig's own.
 
 import base64
 import json
+import re
 import struct
 import warnings
 
@@ -26,7 +27,7 @@ from omniskel.model.rig.write import write_on_rig
 from omniskel.model.skeleton import presets
 
 from .test_export_formats import run_validator
-from .test_rig import MIXAMO, UE5, Gltf, a_pose, fingers_and_ends
+from .test_rig import MIXAMO, UE5, Gltf, a_pose, exported, fingers_and_ends
 
 pytestmark = pytest.mark.timeout(60)
 FIT_MM = 1.0
@@ -199,15 +200,31 @@ def rebound(rig: Gltf) -> bytes:
     return json.dumps(doc).encode()
 
 
+def bvh_z_up_centimetres() -> bytes:
+    """The exporter's BVH (centimetres) renamed to Mixamo's names and turned Z up."""
+    text = exported(a_pose(40.0), "bvh").decode()
+    for canonical, mixamo in MIXAMO.items():
+        text = re.sub(rf"\b(ROOT|JOINT) {canonical}\b", rf"\1 mixamorig:{mixamo}", text)
+
+    def z_up(match):  # (x, y, z) Y up → (x, −z, y) Z up
+        x, y, z = (float(v) for v in match.group(1).split())
+        return f"OFFSET {x:.6f} {-z:.6f} {y:.6f}"
+
+    return re.sub(r"OFFSET ([-\d. ]+)", z_up, text).encode()
+
+
 def _written(name: str, fmt: str, fps: int = 20):
-    data = rebound(RIGS[name]())
-    report = inspect_rig(data, "gltf")
+    data, kind = (bvh_z_up_centimetres(), "bvh") if name == BVH_RIG else (rebound(RIGS[name]()), "gltf")
+    report = inspect_rig(data, kind)
     clip = MotionClip(positions=moving(report.skeleton), skeleton=report.skeleton)
     motion = animate_rig(report, build_rig(clip, fps))
     return report, clip, motion, write_on_rig(motion, data, fmt)
 
 
-@pytest.mark.parametrize("name", list(RIGS))
+BVH_RIG = "bvh in, mixamo, z-up centimetres"
+
+
+@pytest.mark.parametrize("name", [*RIGS, BVH_RIG])
 def test_bvh_on_the_users_joints_read_back_with_bvhio(name, tmp_path):
     with warnings.catch_warnings():  # bvhio imports pyglm under its deprecated name
         warnings.simplefilter("ignore", DeprecationWarning)
@@ -215,6 +232,8 @@ def test_bvh_on_the_users_joints_read_back_with_bvhio(name, tmp_path):
         import bvhio
     report, clip, motion, data = _written(name, "bvh")
     rig = report.rig
+    if name == BVH_RIG:
+        assert (rig.up_axis, rig.units) == ("Z", "cm") and report.rest_pose["kind"] == "A-pose"
     path = tmp_path / "motion.bvh"
     path.write_bytes(data)
     root = bvhio.readAsHierarchy(str(path))
