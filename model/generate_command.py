@@ -135,8 +135,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="your character's rig file (.bvh .gltf .glb .vrm .usda .usdc .usdz): the motion is "
                              "generated on its measured bone lengths and rest pose and written on your own joints "
                              "(names, hierarchy, rest offsets and rotations, units, up axis); --out .bvh for any rig, "
-                             ".glb/.gltf for a glTF rig (your own file with one animation added); USD and JSON on a "
-                             "rig are not written yet; instead of --skeleton/--preset/--scale; `omniskel rig inspect` "
+                             ".glb/.gltf for a glTF rig and .usda/.usdc for a USD rig (your own file with one "
+                             "animation added); JSON and .npy on a rig are not written yet; instead of --skeleton/--preset/--scale; `omniskel rig inspect` "
                              "shows the mapping")  # fmt: skip
     parser.add_argument("--skeleton", default=None, help="skeleton JSON file (GET /v1/skeletons/schema)")
     parser.add_argument("--preset", default=None, help="named skeleton instead of a file; omitted: default")

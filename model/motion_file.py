@@ -51,7 +51,8 @@ def motion_file(
     if rig is not None:
         report, rig_file = rig
         motion = animate_rig(report, build_rig(clip, fps))
-        data, spec = write_on_rig(motion, rig_file, fmt), get_format(fmt)
+        spec = get_format(fmt)
+        data = write_on_rig(motion, rig_file, spec.name)
         written = {"data": data, "format": spec.name, "media_type": spec.media_type, "extension": spec.extension,
                    "fps": motion.fps, "frames": motion.frames}  # fmt: skip
     elif fmt == POSITIONS_FORMAT:

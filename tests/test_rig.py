@@ -434,7 +434,10 @@ def test_generate_on_a_rig_uses_its_measured_skeleton(tmp_path):
     assert doc["animations"][-1]["name"] == "omniskel"
     usd = subprocess.run([str(BIN), "generate", "--text", "x", "--rig", str(rig), "--bundle", str(bundle),
                           "--out", str(tmp_path / "x.usda")], capture_output=True, text=True, timeout=300)  # fmt: skip
-    assert usd.returncode == 2 and "cannot be written on a rig" in usd.stderr and "Traceback" not in usd.stderr
+    assert usd.returncode == 2 and "needs a usda / usdc / usdz rig" in usd.stderr and "Traceback" not in usd.stderr
+    json_out = subprocess.run([str(BIN), "generate", "--text", "x", "--rig", str(rig), "--bundle", str(bundle),
+                               "--out", str(tmp_path / "x.json")], capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert json_out.returncode == 2 and "cannot be written on a rig yet" in json_out.stderr
     both = subprocess.run([str(BIN), "generate", "--text", "x", "--rig", str(rig), "--preset", "child",
                            "--bundle", str(bundle), "--out", str(tmp_path / "x.bvh")],
                           capture_output=True, text=True, timeout=300)  # fmt: skip

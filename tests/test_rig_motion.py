@@ -313,3 +313,70 @@ def test_gltf_and_glb_are_the_users_file_with_one_animation_more(name, tmp_path)
         error_mm = np.linalg.norm(on_canonical_frame(report, world) - clip.positions, axis=-1) * 1000
         assert error_mm.max() <= FIT_MM, error_mm.max()
         assert_lengths_kept(rig, world)
+
+
+def usd_z_up_centimetres_with_rolls() -> bytes:
+    """The exporter's USD (with its bone mesh) in Z-up centimetres, every joint's rest frame turned at random."""
+    from pxr import Sdf, Usd, UsdGeom, UsdSkel, Vt
+
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.ImportFromString(exported(a_pose(35.0), "usda").decode())
+    stage = Usd.Stage.Open(layer)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/Character/Skeleton"))
+    parents = list(UsdSkel.Topology(skel.GetJointsAttr().Get()).GetParentIndices())
+    local = np.array(skel.GetRestTransformsAttr().Get())[:, 3, :3][:, [0, 2, 1]] * [100.0, -100.0, 100.0]
+    world = np.array([local[j] for j in range(len(parents))])
+    for j, p in enumerate(parents):
+        world[j] = local[j] + (world[p] if p >= 0 else 0.0)
+    rng = np.random.default_rng(3)
+    turned = [_matrix(_quat(rng.normal(size=3))) for _ in parents]
+    rest, bind = np.tile(np.eye(4), (len(parents), 1, 1)), np.tile(np.eye(4), (len(parents), 1, 1))
+    for j, p in enumerate(parents):  # column-vector matrices, stored transposed (Gf's row vectors)
+        parent_rot, parent_pos = (turned[p], world[p]) if p >= 0 else (np.eye(3), np.zeros(3))
+        rest[j, :3, :3], rest[j, :3, 3] = parent_rot.T @ turned[j], parent_rot.T @ (world[j] - parent_pos)
+        bind[j, :3, :3], bind[j, :3, 3] = turned[j], world[j]
+    skel.GetRestTransformsAttr().Set(Vt.Matrix4dArray.FromNumpy(rest.transpose(0, 2, 1).copy()))
+    skel.GetBindTransformsAttr().Set(Vt.Matrix4dArray.FromNumpy(bind.transpose(0, 2, 1).copy()))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Character/Bones"))
+    points = np.array(mesh.GetPointsAttr().Get())[:, [0, 2, 1]] * [100.0, -100.0, 100.0]
+    mesh.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(points.astype(np.float32)))
+    mesh.GetNormalsAttr().Set(Vt.Vec3fArray.FromNumpy((np.array(mesh.GetNormalsAttr().Get())[:, [0, 2, 1]]
+                                                       * [1.0, -1.0, 1.0]).astype(np.float32)))  # fmt: skip
+    mesh.GetExtentAttr().Set(Vt.Vec3fArray.FromNumpy(np.stack((points.min(0), points.max(0))).astype(np.float32)))
+    return layer.ExportToString().encode()
+
+
+@pytest.mark.parametrize("fmt", ["usda", "usdc"])
+def test_usd_is_the_users_stage_with_one_skel_animation_more(fmt, tmp_path):
+    from pxr import Usd, UsdGeom, UsdSkel, UsdValidation
+
+    data = usd_z_up_centimetres_with_rolls()
+    report = inspect_rig(data, "usda")
+    rig = report.rig
+    assert (rig.up_axis, rig.units, report.rest_pose["kind"]) == ("Z", "cm", "A-pose")
+    clip = MotionClip(positions=moving(report.skeleton), skeleton=report.skeleton)
+    motion = animate_rig(report, build_rig(clip, 20))
+    path = tmp_path / f"motion.{fmt}"
+    path.write_bytes(write_on_rig(motion, data, fmt))
+    stage = Usd.Stage.Open(str(path))
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    errors = UsdValidation.ValidationContext(validators).Validate(stage)
+    assert [e.GetMessage() for e in errors if not e.HasNoError()] == []
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z and UsdGeom.GetStageMetersPerUnit(stage) == 0.01
+    assert stage.GetTimeCodesPerSecond() == 20 and stage.GetEndTimeCode() == motion.frames - 1
+    assert stage.GetPrimAtPath("/Character/Bones").IsA(UsdGeom.Mesh)  # the user's mesh is still there
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath(rig.skeleton_path))
+    assert list(skel.GetJointNamesAttr().Get()) == list(rig.names)
+    cache = UsdSkel.Cache()
+    cache.Populate(UsdSkel.Root(stage.GetDefaultPrim()), Usd.TraverseInstanceProxies())
+    query = cache.GetSkelQuery(skel)
+    assert query.GetAnimQuery().GetPrim().GetName() == "omniskel"
+    world = np.empty((motion.frames, len(rig.names), 3))
+    for f in range(motion.frames):
+        xforms = query.ComputeJointWorldTransforms(UsdGeom.XformCache(Usd.TimeCode(f)))
+        world[f] = [np.array(m.ExtractTranslation()) for m in xforms]
+    error_mm = np.linalg.norm(on_canonical_frame(report, world) - clip.positions, axis=-1) * 1000
+    assert error_mm.max() <= FIT_MM, error_mm.max()
+    assert_lengths_kept(rig, world)

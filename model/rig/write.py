@@ -9,6 +9,8 @@ zero channels show the rest offsets, not the user's rest pose, and the animated 
 Joint scales are not written; a rig with joint scales other than 1 is refused.
 glTF/GLB: the user's own document, every node, mesh, skin, material and animation kept, with one animation
 added ("omniskel": the moving joints' rotations, the pelvis's translation) and all buffers merged into one.
+USD (.usda/.usdc): the user's own stage, flattened (a .usdz's layer comes out as one file), with one SkelAnimation
+added under their Skeleton and bound as its animationSource; the stage's time codes become the motion's frames.
 """
 
 from __future__ import annotations
@@ -16,9 +18,12 @@ from __future__ import annotations
 import base64
 import json
 import struct
+import tempfile
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pxr import Sdf, Usd, UsdSkel, Vt
 
 from ..export.bvh import euler_zxy_degrees
 from ..export.fixed import format_fixed
@@ -28,27 +33,30 @@ from .gltf import GLB_JSON_CHUNK, glb_json
 from .rig import UserRig
 
 GLB_BIN_CHUNK = 0x004E4942
+USD_RIGS = ("usda", "usdc", "usdz")
 FLOAT = 5126
 ANIMATION_NAME = "omniskel"
-
-
-OUTPUT_FORMATS = ("bvh", "glb", "gltf")  # USD on the user's rig: not yet
+# Output format → the rig file formats it can be written into (BVH is written from the joints alone).
+OUTPUT_FORMATS = {"bvh": None, "glb": ("glb", "gltf"), "gltf": ("glb", "gltf"), "usda": USD_RIGS, "usdc": USD_RIGS}
 
 
 def check_output(rig: UserRig, fmt: str) -> None:
     """Refuse, before anything is generated, a format that cannot be written on this rig."""
     if fmt not in OUTPUT_FORMATS:
-        raise ExportError([{"loc": ["format"], "msg": f"{fmt!r} cannot be written on a rig yet; use bvh, glb or gltf"}])
-    if fmt != "bvh" and rig.format not in ("glb", "gltf"):
-        raise ExportError(
-            [{"loc": ["format"], "msg": f"a {fmt} on your rig needs a glTF rig file (this is {rig.format})"}]
-        )
+        supported = ", ".join(OUTPUT_FORMATS)
+        raise ExportError([{"loc": ["format"], "msg": f"{fmt!r} cannot be written on a rig yet; use {supported}"}])
+    sources = OUTPUT_FORMATS[fmt]
+    if sources is not None and rig.format not in sources:
+        msg = f"a {fmt} on your rig needs a {' / '.join(sources)} rig file (this one is {rig.format})"
+        raise ExportError([{"loc": ["format"], "msg": msg}])
 
 
 def write_on_rig(motion: RigMotion, data: bytes, fmt: str) -> bytes:
-    """The file of format `fmt` (one of OUTPUT_FORMATS) on the user's rig; `data` is their rig file's bytes."""
+    """The file of format `fmt` (a key of OUTPUT_FORMATS) on the user's rig; `data` is their rig file's bytes."""
     check_output(motion.rig, fmt)
-    return write_rig_bvh(motion) if fmt == "bvh" else write_rig_gltf(motion, data, fmt)
+    if fmt == "bvh":
+        return write_rig_bvh(motion)
+    return write_rig_gltf(motion, data, fmt) if fmt in ("glb", "gltf") else write_rig_usd(motion, data, fmt)
 
 
 def write_rig_bvh(motion: RigMotion) -> bytes:
@@ -187,3 +195,43 @@ def write_rig_gltf(motion: RigMotion, data: bytes, fmt: str) -> bytes:
         + struct.pack("<II", len(blob), GLB_BIN_CHUNK)
         + blob
     )
+
+
+def write_rig_usd(motion: RigMotion, data: bytes, fmt: str) -> bytes:
+    """The user's USD stage (from `data`) with the motion added as a SkelAnimation of their Skeleton."""
+    rig = motion.rig
+    with tempfile.TemporaryDirectory(prefix="omniskel-rig-") as tmp:
+        source = Path(tmp) / f"rig.{rig.format}"  # the reader already refused files that refer to other files
+        source.write_bytes(data)
+        stage = Usd.Stage.Open(Usd.Stage.Open(str(source)).Flatten())
+        skeleton = UsdSkel.Skeleton(stage.GetPrimAtPath(rig.skeleton_path))
+        path = Sdf.Path(rig.skeleton_path).AppendChild(ANIMATION_NAME)
+        k = 1
+        while stage.GetPrimAtPath(path):
+            path, k = Sdf.Path(rig.skeleton_path).AppendChild(f"{ANIMATION_NAME}{k}"), k + 1
+        animation = UsdSkel.Animation.Define(stage, path)
+        animation.CreateJointsAttr(skeleton.GetJointsAttr().Get())
+        translations = np.broadcast_to(rig.offsets.astype(np.float32), (motion.frames, *rig.offsets.shape)).copy()
+        translations[:, motion.pelvis] = motion.pelvis_translation
+        xyzw = np.ascontiguousarray(motion.rotations[..., [1, 2, 3, 0]], dtype=np.float32)  # Gf.Quatf memory order
+        layer = stage.GetRootLayer()
+        translate_path, rotate_path = (
+            animation.CreateTranslationsAttr().GetPath(),
+            animation.CreateRotationsAttr().GetPath(),
+        )
+        with Sdf.ChangeBlock():
+            for f in range(motion.frames):
+                layer.SetTimeSample(translate_path, f, Vt.Vec3fArray.FromNumpy(translations[f]))
+                layer.SetTimeSample(rotate_path, f, Vt.QuatfArray.FromNumpy(xyzw[f]))
+        animation.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(rig.scales.astype(np.float16)))
+        UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets([path])
+        stage.SetTimeCodesPerSecond(motion.fps)
+        stage.SetFramesPerSecond(motion.fps)
+        stage.SetStartTimeCode(0)
+        stage.SetEndTimeCode(motion.frames - 1)
+        if fmt == "usda":
+            return layer.ExportToString().encode()
+        target = Path(tmp) / "motion.usdc"  # the crate writer needs a file; the extension picks the format
+        if not layer.Export(str(target)):
+            raise RuntimeError("usd-core failed to write the .usdc layer")
+        return target.read_bytes()
