@@ -129,11 +129,24 @@ def _bench_export_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=int, default=20, help="output frame rate (20 = the native rate, no resampling)")
     p.add_argument("--batch", type=int, default=16, help="clips in the batched rig solve, reported per clip")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (1: how an export worker runs)")
+    p.add_argument("--rig", default=None,
+                   help="a rig file (.bvh .gltf .glb .vrm .usda .usdc .usdz): time registering it and writing the "
+                        "motion on its own joints in every format it can be written in, instead of the canonical "
+                        "writers (--batch is then unused)")  # fmt: skip
 
 
 def _bench_export(args: argparse.Namespace) -> int:
-    from omniskel.bench.export import run_export_benchmark
+    from omniskel.bench.export import run_export_benchmark, run_rig_export_benchmark
 
+    if args.rig is not None:
+        from omniskel.model.errors import InvalidInputError
+
+        try:
+            summary = run_rig_export_benchmark(args.rig, fps=args.fps, repeats=args.repeats, torch_threads=args.threads)
+        except InvalidInputError as exc:  # an unreadable or unmappable rig
+            print(f"error: {getattr(exc, 'code', 'invalid_input')}: {exc}", file=sys.stderr)
+            return 2
+        return _print(summary)
     return _print(
         run_export_benchmark(fps=args.fps, repeats=args.repeats, torch_threads=args.threads, batch=args.batch)
     )

@@ -3,13 +3,14 @@ benchmark needs a live server and is tested beside the server fixtures, in tests
 
 import pytest
 
-from omniskel.bench.export import BENCH_FRAMES, run_export_benchmark
+from omniskel.bench.export import BENCH_FRAMES, run_export_benchmark, run_rig_export_benchmark
 from omniskel.bench.mro import run_mro_benchmark
 from omniskel.bench.pipeline import run_pipeline_benchmark
 from omniskel.model.bundle import make_random_bundle
 from omniskel.model.export import formats
 from omniskel.model.pipeline import Pipeline
 from omniskel.model.request import PIPELINE_STAGES
+from omniskel.model.skeleton import presets
 
 
 def test_mro_benchmark_runs_and_reports():
@@ -40,3 +41,21 @@ def test_export_benchmark_reports_every_format():
     for entry in summary["formats"].values():
         assert entry["bytes"] > 1000 and entry["total_ms"] >= entry["write_ms"] > 0
         assert entry["goal_met"] == (entry["write_ms"] <= entry["goal_ms"])
+
+
+def test_export_benchmark_on_a_rig_file_reports_the_formats_it_can_write(tmp_path):
+    from .test_rig import MIXAMO, Gltf
+    from .test_rig_motion import rebound
+
+    path = tmp_path / "rig.gltf"
+    path.write_bytes(rebound(Gltf(presets()["default"]).rename(MIXAMO)))
+    summary = run_rig_export_benchmark(str(path), repeats=1)
+    assert (
+        summary["joints"] == 22
+        and summary["frames"] == BENCH_FRAMES
+        and set(summary["formats"]) == {"bvh", "glb", "gltf"}
+    )
+    assert summary["register_ms"] > 0 and summary["fit_error_mm"]["max"] < 1.0
+    for entry in summary["formats"].values():
+        assert entry["bytes"] > 1000 and entry["total_ms"] >= entry["write_ms"] > 0
+        assert entry["goal_met"] == (entry["total_ms"] <= 50.0)
