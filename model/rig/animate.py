@@ -39,7 +39,7 @@ class RigMotion:
     rotations: np.ndarray  # (F, J, 4) local rotations (w, x, y, z), sign-continuous over time
     pelvis: int  # the joint whose local translation carries the root motion
     pelvis_translation: np.ndarray  # (F, 3) its local translation, file units
-    moving: tuple[int, ...]  # joints whose rotation is animated (mapped, chain, and pelvis ancestors excluded)
+    moving: tuple[int, ...]  # joints whose rotation is animated: the mapped ones and those between two of them
     positions: np.ndarray  # (F, J, 3) world joint positions, file units and axes (root_parent included)
     fit_error_mm: tuple[float, float]  # (max, mean) |canonical joints on the rig − the canonical rig's positions|
     seed: int | None
