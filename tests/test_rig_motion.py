@@ -27,7 +27,7 @@ from omniskel.model.rig.write import write_on_rig
 from omniskel.model.skeleton import presets
 
 from .test_export_formats import run_validator
-from .test_rig import MIXAMO, UE5, Gltf, a_pose, exported, fingers_and_ends
+from .test_rig import CC, MIXAMO, UE5, Gltf, a_pose, exported, fingers_and_ends
 
 pytestmark = pytest.mark.timeout(60)
 FIT_MM = 1.0
@@ -119,8 +119,15 @@ def z_up_centimetres() -> Gltf:
     return rig
 
 
+def character_creator_root_above_the_pelvis() -> Gltf:
+    """CC_Base_BoneRoot above the pelvis (it holds still), a zero-length CC_Base_Pelvis above both thighs."""
+    rig = Gltf(presets()["stocky"]).rename(CC).add_root("CC_Base_BoneRoot")
+    rig.insert_above("CC_Base_Head", "CC_Base_NeckTwist02").insert_above("CC_Base_L_Thigh", "CC_Base_Pelvis", 0.0)
+    return with_rolls(rig, seed=9)
+
+
 RIGS = {"mixamo A-pose, fingers, twist": mixamo_a_pose, "ue5 five spine": ue5_five_spine,
-        "z-up centimetres": z_up_centimetres}  # fmt: skip
+        "z-up centimetres": z_up_centimetres, "cc root above the pelvis": character_creator_root_above_the_pelvis}  # fmt: skip
 
 
 def solved(make):
@@ -139,10 +146,12 @@ def on_canonical_frame(report, file_positions: np.ndarray) -> np.ndarray:
     return canonical_positions(report.mapping.joints, rig.names, metres @ report.turn.T)
 
 
-def bone_lengths(rig, positions: np.ndarray) -> np.ndarray:
-    """(F, J − 1) parent → joint distances."""
+def bone_lengths(report, positions: np.ndarray) -> np.ndarray:
+    """(F, bones) parent → joint distances; the pelvis's translation is the root motion, so it is no bone."""
+    rig = report.rig
+    pelvis = rig.names.index(report.mapping.joints["pelvis"])
     return np.stack([np.linalg.norm(positions[:, j] - positions[:, p], axis=-1)
-                     for j, p in enumerate(rig.parents) if p >= 0], axis=1)  # fmt: skip
+                     for j, p in enumerate(rig.parents) if p >= 0 and j != pelvis], axis=1)  # fmt: skip
 
 
 @pytest.mark.parametrize("name", list(RIGS))
@@ -162,16 +171,17 @@ def test_mapped_joints_follow_the_motion_and_bones_keep_their_lengths(name):
     error_mm = np.linalg.norm(on_canonical_frame(report, positions) - clip.positions, axis=-1) * 1000
     assert error_mm.max() <= FIT_MM and motion.fit_error_mm[0] == pytest.approx(error_mm.max(), abs=1e-6)
     rest = rig.rest_matrices()[None, :, :3, 3]
-    np.testing.assert_allclose(bone_lengths(rig, positions), bone_lengths(rig, rest).repeat(motion.frames, 0),
+    np.testing.assert_allclose(bone_lengths(report, positions), bone_lengths(report, rest).repeat(motion.frames, 0),
                                rtol=1e-9)  # fmt: skip
     held = [j for j in range(len(rig.names)) if j not in motion.moving]
     np.testing.assert_allclose(np.abs((motion.rotations[:, held] * rig.rotations[held]).sum(-1)), 1.0, atol=1e-9)
 
 
-def assert_lengths_kept(rig, positions: np.ndarray) -> None:
+def assert_lengths_kept(report, positions: np.ndarray) -> None:
     """Every frame's bone lengths are the rig's rest ones, to what a file's float32 or 6 decimals hold (2 µm)."""
-    rest = bone_lengths(rig, rig.rest_matrices()[None, :, :3, 3])
-    assert np.abs(bone_lengths(rig, positions) - rest).max() * rig.metres_per_unit < 2e-6
+    rig = report.rig
+    rest = bone_lengths(report, rig.rest_matrices()[None, :, :3, 3])
+    assert np.abs(bone_lengths(report, positions) - rest).max() * rig.metres_per_unit < 2e-6
 
 
 def rebound(rig: Gltf) -> bytes:
@@ -194,6 +204,7 @@ def rebound(rig: Gltf) -> bytes:
     doc["accessors"].append({"bufferView": len(doc["bufferViews"]) - 1, "componentType": 5126,
                              "count": len(skin["joints"]), "type": "MAT4"})  # fmt: skip
     skin["inverseBindMatrices"] = len(doc["accessors"]) - 1
+    skin.pop("skeleton", None)  # optional, and a root added above it would make it wrong
     for node in doc["nodes"]:  # the helpers' new leaves have "children": [], which glTF forbids
         if node.get("children") == []:
             del node["children"]
@@ -249,7 +260,7 @@ def test_bvh_on_the_users_joints_read_back_with_bvhio(name, tmp_path):
     positions = positions @ rig.root_parent[:3, :3].T + rig.root_parent[:3, 3]  # BVH lives below the armature
     error_mm = np.linalg.norm(on_canonical_frame(report, positions) - clip.positions, axis=-1) * 1000
     assert error_mm.max() <= FIT_MM, error_mm.max()
-    assert_lengths_kept(rig, positions)
+    assert_lengths_kept(report, positions)
 
 
 def _gltf_file(data: bytes) -> tuple[dict, bytes]:
@@ -312,7 +323,7 @@ def test_gltf_and_glb_are_the_users_file_with_one_animation_more(name, tmp_path)
         world = gltf_node_world(doc, blob, -1)[..., :3, 3][:, list(rig.nodes)]  # (F, J, 3) the skin's joints
         error_mm = np.linalg.norm(on_canonical_frame(report, world) - clip.positions, axis=-1) * 1000
         assert error_mm.max() <= FIT_MM, error_mm.max()
-        assert_lengths_kept(rig, world)
+        assert_lengths_kept(report, world)
 
 
 def usd_z_up_centimetres_with_rolls() -> bytes:
@@ -379,7 +390,7 @@ def test_usd_is_the_users_stage_with_one_skel_animation_more(fmt, tmp_path):
         world[f] = [np.array(m.ExtractTranslation()) for m in xforms]
     error_mm = np.linalg.norm(on_canonical_frame(report, world) - clip.positions, axis=-1) * 1000
     assert error_mm.max() <= FIT_MM, error_mm.max()
-    assert_lengths_kept(rig, world)
+    assert_lengths_kept(report, world)
 
 
 def test_glb_at_30_fps_keys_every_output_frame_of_the_resampled_rig():
@@ -391,4 +402,4 @@ def test_glb_at_30_fps_keys_every_output_frame_of_the_resampled_rig():
     np.testing.assert_allclose(times, np.arange(motion.frames) / 30, atol=1e-6)
     world = gltf_node_world(doc, blob, -1)[..., :3, 3][:, list(report.rig.nodes)]
     assert np.abs(world - motion.positions).max() < 1e-5  # the file is the solve, at every output frame
-    assert_lengths_kept(report.rig, world)
+    assert_lengths_kept(report, world)
