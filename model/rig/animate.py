@@ -72,9 +72,10 @@ def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 
 def _between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(F, 3), (F, 3) → (F, 3, 3) minimal rotations taking direction u to direction v (Rodrigues)."""
-    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
-    v = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    """(F, 3), (F, 3) → (F, 3, 3) minimal rotations taking direction u to direction v (Rodrigues); the identity
+    where either is zero (a chain whose bones below its first joint have no length)."""
+    u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-12)
+    v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
     axis = np.cross(u, v)
     s, c = np.linalg.norm(axis, axis=-1), np.clip((u * v).sum(-1), -1.0, 1.0)
     unit = axis / np.maximum(s, 1e-12)[:, None]
