@@ -172,17 +172,22 @@ def animate_rig(report: RigReport, motion: Rig) -> RigMotion:
         else:
             positions[:, j] = positions[:, p] + delta[:, p] @ vec[j]
 
-    parent_rot = np.stack([_rotation_part(rig.root_parent[:3, :3]) if p < 0 else rest_rot[p] for p in rig.parents])
-    parent_delta = delta[:, [max(p, 0) for p in rig.parents]]
-    parent_delta[:, [j for j, p in enumerate(rig.parents) if p < 0]] = np.eye(3)
-    local_rot = np.swapaxes(parent_rot, -1, -2) @ np.swapaxes(parent_delta, -1, -2) @ delta @ rest_rot
+    moving = [j for j in range(count) if j in mapped or j in chain_of]  # the others keep their rest local rotation
+    parents = [rig.parents[j] for j in moving]
+    parent_rot = np.stack([_rotation_part(rig.root_parent[:3, :3]) if p < 0 else rest_rot[p] for p in parents])
+    parent_delta = delta[:, [max(p, 0) for p in parents]]  # (F, M, 3, 3)
+    parent_delta[:, [m for m, p in enumerate(parents) if p < 0]] = np.eye(3)
+    local_rot = (
+        np.swapaxes(parent_rot, -1, -2) @ np.swapaxes(parent_delta, -1, -2) @ delta[:, moving] @ rest_rot[moving]
+    )
+    rotations = np.tile(rig.rotations / np.linalg.norm(rig.rotations, axis=-1, keepdims=True), (frames, 1, 1))
+    rotations[:, moving] = _to_quats(local_rot)
     parent_world = rig.root_parent if rig.parents[pelvis] < 0 else rest[rig.parents[pelvis]]
     pelvis_translation = (positions[:, pelvis] - parent_world[:3, 3]) @ np.linalg.inv(parent_world[:3, :3]).T
 
     on_rig = canonical_positions(joints, rig.names, positions)  # (F, 22, 3), file frame
     error_mm = np.linalg.norm((on_rig - shift) * rig.metres_per_unit @ rotation - motion.positions, axis=-1) * 1000
-    moving = tuple(j for j in range(count) if j in mapped or j in chain_of)
-    return RigMotion(rig=rig, fps=motion.fps, rotations=_to_quats(local_rot), pelvis=pelvis,
-                     pelvis_translation=pelvis_translation, moving=moving, positions=positions,
+    return RigMotion(rig=rig, fps=motion.fps, rotations=rotations, pelvis=pelvis,
+                     pelvis_translation=pelvis_translation, moving=tuple(moving), positions=positions,
                      fit_error_mm=(float(error_mm.max()), float(error_mm.mean())), seed=motion.seed,
                      model=motion.model)  # fmt: skip
