@@ -15,7 +15,7 @@ from typing import Any
 
 # (command path, help, what it needs before it can run, module, function adding arguments, function running the job)
 COMMANDS: list[tuple[tuple[str, ...], str, str, str, str, str]] = [
-    (("data", "build"), "Bandai corpus → SkeleMotion arrays (cached)", "the Bandai corpus tarball (the config's `source`, ../shared/data/bandai)", "omniskel.cli", "_data_build_args", "_data_build"),
+    (("data", "build"), "corpora → SkeleMotion arrays (cached)", "the corpus config's sources (default: the Bandai tarball, ../shared/data/bandai), or --source KIND=DIR", "omniskel.cli", "_data_build_args", "_data_build"),
     (("train", "vae"), "train the SR-VAE (torchrun-ready)", "a built dataset (`omniskel data build`)", "omniskel.model.train.vae", "add_train_arguments", "run_train"),
     (("train", "tokens"), "tokenise the dataset with the frozen SR-VAE encoder", "a built dataset and a trained SR-VAE (`train vae`)", "omniskel.model.train.tokens", "add_arguments", "run"),
     (("train", "mask"), "train the masked transformer", "`train tokens` output", "omniskel.cli", "_t2m_args", "_train_mask"),
@@ -54,8 +54,16 @@ def _print(result: Any) -> int:
 
 
 def _data_build_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", default="configs/data/bandai.yaml", help="dataset build config")
-    p.add_argument("--source", default=None, help="corpus tarball (default: the config's `source`)")
+    p.add_argument(
+        "--config",
+        default="configs/data/bandai.yaml",
+        help="corpus config: its sources and build settings (configs/data/mix.yaml lists five corpora)",
+    )
+    p.add_argument("--source", action="append", metavar="KIND=DIR",
+                   help="a source instead of the config's, repeatable: KIND is a reader (asf_amc, bandai, bvh, "
+                        "deepmimic, humanml3d, poselib), DIR its folder (bandai: its tarball); each gets its "
+                        "default reader, mapping by names, its own captions (else labels from file or folder "
+                        "names) and weight 1. A bare PATH is the one-source config's tarball")  # fmt: skip
     p.add_argument("--out", default="data/skelemotion", help="dataset directory to write")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -63,7 +71,7 @@ def _data_build_args(p: argparse.ArgumentParser) -> None:
 def _data_build(args: argparse.Namespace) -> int:
     from omniskel.model.dataset.build import build_dataset
 
-    card = build_dataset(args.config, args.out, source=args.source, progress=not args.quiet)
+    card = build_dataset(args.config, args.out, sources=args.source, progress=not args.quiet)
     return _print({"out": args.out, **card["all"], "build_seconds": card["build_seconds"]})
 
 

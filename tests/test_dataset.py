@@ -9,10 +9,11 @@ import pytest
 import torch
 import yaml
 
-from omniskel.model.dataset.build import SPLITS, build_dataset, split_of
+from omniskel.model.dataset.build import SPLITS, build_dataset
 from omniskel.model.dataset.captions import make_captions, mirror_label, vocabulary
 from omniskel.model.dataset.loader import SkeleMotion
 from omniskel.model.dataset.randomize import SkeletonDistribution, repose_numpy
+from omniskel.model.dataset.readers.bandai import split_of
 from omniskel.model.dataset.standardize import align, mirror, resample, windows
 from omniskel.model.features import bone_lengths_of, facing_rotation
 from omniskel.model.skeleton import JOINT_INDEX, presets

@@ -5,6 +5,7 @@ training-time paraphrases (other templates and action wordings; configs/t2m `tex
 
 from __future__ import annotations
 
+import re
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -32,15 +33,27 @@ def mirror_label(content: str) -> str:
     return content.replace("left", "@").replace("right", "left").replace("@", "right")
 
 
+def unknown_action(label: str) -> str:
+    """The wording of a label captions.yaml lacks (a corpus built with default captions): its words.
+    "jogLeftCircle4Steps" → "performs the motion 'jog left circle 4 steps'"."""
+    words = " ".join(re.findall(r"[A-Z]?[a-z]+|[A-Z]+(?![a-z])|\d+", label)).lower()
+    return f"performs the motion '{words or label}'"
+
+
 def make_captions(content: str, style: str, count: int, rng: np.random.Generator,
                   kind: str = "corpus") -> list[str]:  # fmt: skip
-    """`count` distinct captions (as far as the vocabulary allows) for one labelled motion."""
+    """`count` distinct captions (as far as the vocabulary allows) for one labelled motion. An action without
+    paraphrases takes the corpus wordings; one without any, its label's words (`unknown_action`)."""
     vocab = vocabulary(kind)
-    actions = vocab["contents"][content]
+    actions = (
+        vocab["contents"].get(content) or vocabulary("corpus")["contents"].get(content) or [unknown_action(content)]
+    )
     phrases = vocab["styles"][style]
     captions: list[str] = []
     for _ in range(count * 10):
         template = vocab["templates"][rng.integers(len(vocab["templates"]))]
+        if "{clause_front}" in template and not any(phrases["clause_front"]):  # unstyled: no "A person, squats."
+            continue
         text = template.format(
             subject=rng.choice(vocab["subjects"]),
             noun=rng.choice(vocab["nouns"]),

@@ -7,8 +7,8 @@ import numpy as np
 from ..skeleton import JOINT_INDEX, PARENTS
 
 MAX_BONE_DRIFT = 0.05  # (longest − shortest) / median length of any bone within one clip
-# A joint moving further in one frame (1/20 s) than a leg is long (hip → knee → ankle) is a capture glitch: the
-# hands of a real backflip travel 0.71 m a frame, a thigh's length would reject it.
+# A joint moving further in one frame than a leg is long (hip → knee → ankle) is a capture glitch: the
+# hands of a real backflip travel 0.71 m a frame at 20 fps, a thigh's length would reject it.
 LEG = ("left_hip", "left_knee", "left_ankle")
 
 

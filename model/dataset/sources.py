@@ -1,7 +1,8 @@
-"""Mocap rigs → the canonical 22 joints. A rig is described by a joint map file (joint_maps/*.json), not code.
+"""Mocap rigs with a fixed joint map file (joint_maps/*.json) → the canonical 22 joints (Bandai's rig).
 
-A map entry is either the source joint's name or {"between": [a, b], "t": 0.5}: a point on the segment
-a → b (Bandai has one joint fewer in the spine than the canonical topology).
+A map entry is either the source joint's name or {"between": [a, b], "t": t}: a point on the segment a → b
+(Bandai has one joint fewer in the spine than the canonical topology), the entries of model/rig's mapping.
+Rigs without a map file are mapped by names (model/rig/mapping.py, readers/clip.py).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bvh import BvhMotion, read_bvh
+from ..rig import canonical_positions
 from ..skeleton import JOINT_NAMES
 
 JOINT_MAP_DIR = Path(__file__).with_name("joint_maps")
@@ -28,17 +30,7 @@ class JointMap:
 
     def canonical_positions(self, motion: BvhMotion) -> np.ndarray:
         """(T, 22, 3) canonical joint positions in metres from a BVH motion of this rig."""
-        world = motion.world_positions(_UNIT_SCALE[self.units])
-        names = motion.names
-        out = np.empty((world.shape[0], len(JOINT_NAMES), 3))
-        for j, joint in enumerate(JOINT_NAMES):
-            entry = self.entries[joint]
-            if isinstance(entry, str):
-                out[:, j] = world[:, names.index(entry)]
-            else:
-                a, b = (world[:, names.index(n)] for n in entry["between"])
-                out[:, j] = a + entry.get("t", 0.5) * (b - a)
-        return out
+        return canonical_positions(self.entries, motion.names, motion.world_positions(_UNIT_SCALE[self.units]))
 
 
 @cache

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..sanity import clip_problem
 from .clip import FPS, Clip, SourceError, at_fps, to_canonical
 
 INCH_M = 0.0254
@@ -183,6 +184,7 @@ def read_asf_amc(root: Path) -> Iterator[Clip]:
         yield Clip(
             name=relative.as_posix(),
             positions=at_fps(positions, np.arange(len(positions)) / fps) if fps != FPS else positions,
+            problem=clip_problem(positions),
             label=match["motion"] if match else amc.parent.name,
             split=split,
         )

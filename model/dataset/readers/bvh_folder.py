@@ -22,6 +22,7 @@ import numpy as np
 from ...bvh import BvhError, parse_bvh
 from ...rig.bvh import infer_units, infer_up_axis
 from ...rig.rig import UNITS_M
+from ..sanity import clip_problem
 from ..standardize import resample
 from .clip import FPS, Z_UP_TO_Y_UP, Clip, SourceError, to_canonical
 
@@ -85,7 +86,8 @@ def read_bvh_folder(root: Path) -> Iterator[Clip]:
             raise SourceError(path, "its first frame is no person's height in m, cm, mm or in")
         world = world * UNITS_M[units] @ (Z_UP_TO_Y_UP.T if up == "Z" else np.eye(3))
         parents = [j.parent for j in motion.joints]
-        positions = resample(to_canonical(motion.names, parents, world[0], world), motion.fps, FPS)
+        native = to_canonical(motion.names, parents, world[0], world)
+        positions, problem = resample(native, motion.fps, FPS), clip_problem(native)
         for texts, start_s, end_s in captions.get(relative, [((), None, None)]):
             start = round((start_s or 0.0) * FPS)
             end = len(positions) if end_s is None else round(end_s * FPS)
@@ -95,4 +97,5 @@ def read_bvh_folder(root: Path) -> Iterator[Clip]:
                 positions=positions[start:end],
                 label="" if texts else label_of(Path(relative)),
                 captions=texts,
+                problem=problem,
             )

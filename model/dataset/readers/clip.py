@@ -31,6 +31,10 @@ class Clip:
     label: str  # action label from file or folder names; "" where the source has sentences only
     captions: tuple[str, ...] = ()  # the source's own sentences (none: captions come from the label)
     split: str | None = None  # the source's own split, where it has one
+    style: str | None = None  # Bandai's style label (its captions say it)
+    # What sanity.clip_problem found, run at the source's own frame rate: resampling positions linearly to 20 fps
+    # (BVH) shortens fast bones by itself (Bandai's runs by 5–10 %), which the build repairs when it re-poses.
+    problem: str | None = None
 
 
 @cache

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ...rig.rig import quat_to_matrix
+from ..sanity import clip_problem
 from .clip import Clip, SourceError, frame_weights, slerp, to_canonical, with_extras
 
 VALUES = {"none": 7, "spherical": 4, "revolute": 1, "fixed": 0}
@@ -102,4 +103,7 @@ def read_deepmimic(root: Path, character: str = "characters/humanoid3d.txt") -> 
             name=path.relative_to(root).as_posix(),
             positions=positions,
             label=path.stem.removeprefix("humanoid3d_"),
+            problem=clip_problem(
+                to_canonical(names, parents, rest, world_positions(frames, parents, offsets, types), joint_map)
+            ),
         )

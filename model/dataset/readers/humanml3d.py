@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..sanity import clip_problem
 from .clip import FPS, Clip, SourceError
 
 SPLIT_FILES = ("train", "val", "test")
@@ -55,4 +56,5 @@ def read_humanml3d(root: Path) -> Iterator[Clip]:
                 label="",
                 captions=tuple(captions),
                 split=split_of.get(clip_id),
+                problem=clip_problem(positions[start:end]),
             )

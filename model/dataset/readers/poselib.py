@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ...rig.rig import quat_to_matrix
+from ..sanity import clip_problem
 from .clip import Z_UP_TO_Y_UP, Clip, SourceError, frame_weights, slerp, to_canonical, with_extras
 
 _LABEL = (re.compile(r"^amp_humanoid_(?P<label>.+)$"), re.compile(r"^RL_Avatar_(?P<label>.+?)_Motion$"))
@@ -64,6 +65,7 @@ def read_poselib(root: Path) -> Iterator[Clip]:
         rotation = arrays["rotation"].astype(np.float64)
         extra = len(names) - rotation.shape[1]  # the added end joints turn with their parents
         rotation = np.concatenate([rotation, np.broadcast_to([0.0, 0.0, 0.0, 1.0], (len(rotation), extra, 4))], 1)
+        native = forward_kinematics(rotation, arrays["root_translation"].astype(np.float64), offsets, parents)
         i0, i1, w = frame_weights(np.arange(len(rotation)) / fps)  # to 20 fps: slerp, then forward kinematics
         root_path = arrays["root_translation"].astype(np.float64)
         root_path = root_path[i0] * (1 - w[:, None]) + root_path[i1] * w[:, None]
@@ -75,4 +77,7 @@ def read_poselib(root: Path) -> Iterator[Clip]:
             name=path.relative_to(root).as_posix(),
             positions=positions,
             label=_label(path.stem),
+            problem=clip_problem(
+                to_canonical(names, parents, rest @ Z_UP_TO_Y_UP.T, native @ Z_UP_TO_Y_UP.T, joint_map)
+            ),
         )
