@@ -67,7 +67,7 @@ def test_asf_amc_reads_hdm05_with_its_own_split_and_units(corpora):
         row = next(r for p, r in rows.items() if p.endswith(clip.name))
         assert clip.label == row["motion_name"] == "squat1Reps"
         assert clip.positions.shape == (frames_at_fps(int(row["frames"]), 120), 22, 3)
-        assert clip_problem(clip.positions) is None
+        assert clip.problem is None
         assert_a_standing_person(clip.positions)
     whole = first("asf_amc", corpora / "hdm05", 1)[0]
     assert whole.split == "test" and whole.name.startswith("test/")  # the source's train/test folders, by actor
@@ -102,7 +102,7 @@ def test_deepmimic_clips(corpora):
         row = rows[clip.name]
         assert clip.label == row["action"]
         assert 0 <= float(row["seconds"]) - (len(clip.positions) - 1) / FPS < 1 / FPS + 1e-6
-        assert clip_problem(clip.positions) is None, clip.name
+        assert clip.problem is None, clip.name
     walk = next(c for c in READERS["deepmimic"](corpora / "deepmimic") if c.label == "walk")
     assert_a_standing_person(walk.positions)
 
@@ -115,7 +115,7 @@ def test_amp_and_ase_clips(corpora):
             assert clip.positions.shape[0] == frames_at_fps(
                 int(rows[clip.name]["frames"]), float(rows[clip.name]["fps"])
             )
-            assert clip_problem(clip.positions) is None, clip.name
+            assert clip.problem is None, clip.name
     walk = next(c for c in READERS["poselib"](corpora / "amp_cmu") if c.label == "walk")
     assert_a_standing_person(walk.positions)
 
@@ -160,7 +160,7 @@ def test_humanml3d_layout(tmp_path):
     assert whole.split == segment.split == "test"
     np.testing.assert_array_equal(whole.positions, joints)
     np.testing.assert_array_equal(segment.positions, joints[50:100])
-    assert clip_problem(whole.positions) is None
+    assert whole.problem is None
 
 
 def test_humanml3d_bad_texts_line_names_the_file(tmp_path):
@@ -193,7 +193,7 @@ def test_bvh_folder_with_captions_jsonl(bvh_files, tmp_path):
     assert clips[f"{files[1]}#10-30"].positions.shape == (20, 22, 3)
     assert clips[files[2]].captions == () and clips[files[2]].label == Path(files[2]).stem.rsplit("_", 1)[0]
     for clip in clips.values():
-        assert clip_problem(clip.positions) is None
+        assert clip.problem is None
     assert_a_standing_person(clips[files[0]].positions)
 
 
@@ -215,15 +215,23 @@ def test_bvh_folder_captions_naming_a_missing_file(bvh_files, tmp_path):
 
 def test_sanity_checks():
     clip = np.load(HUMANML3D / "new_joints" / "012314.npy").astype(np.float64)
-    assert clip_problem(clip) is None
+    assert clip_problem(clip, FPS) is None
     nan = clip.copy()
     nan[3, 5, 1] = np.nan
-    assert "NaN" in clip_problem(nan)
+    assert "NaN" in clip_problem(nan, FPS)
     jump = clip.copy()
     jump[10:, 21] += [0.0, 0.0, 0.01]  # the wrist alone moves 1 cm: its 25 cm bone stretches by 4 %, kept
-    assert clip_problem(jump) is None
+    assert clip_problem(jump, FPS) is None
     jump[10:, 21] += [0.0, 0.0, 0.02]  # 3 cm: 12 %
-    assert "drift" in clip_problem(jump)
+    assert "drift" in clip_problem(jump, FPS)
     teleport = clip.copy()
     teleport[10:] += [1.0, 0.0, 0.0]  # the whole body jumps 1 m in one frame: bones keep their length
-    assert "more than a leg is long" in clip_problem(teleport)
+    assert "more than a leg is long" in clip_problem(teleport, FPS)
+    assert clip_problem(teleport[::2], FPS / 2) is None  # 1 m in a frame of 1/10 s: 0.5 m in 1/20 s, kept
+
+
+def test_bone_drift_is_measured_on_the_source_rig(corpora):
+    """HDM05's canonical neck → head spans two ASF segments and bends (5.6 % in this clip): no glitch."""
+    clip = next(c for c in READERS["asf_amc"](corpora / "hdm05" / "train" / "1") if c.name.endswith("002_120.amc"))
+    assert clip.problem is None
+    assert "drift" in clip_problem(clip.positions, FPS)

@@ -3,7 +3,7 @@
 # joint_map (a joint_maps/*.json file; none: map_rig by names), captions ("own" sentences, else "labels"),
 # split ("own": the source's, else by clip; "by_clip"; "train": all of it, for actions with one clip each),
 # labels (regular expression on the reader's label → action in model/dataset/captions.yaml; first match),
-# exclude (regular expressions on clip names). A .tar.xz path is unpacked once under OUT/sources/.
+# exclude (regular expressions on clip names), min_seconds (instead of the build's). A .tar.xz path is unpacked once under OUT/sources/.
 # Weights oversample the small corpora (17 minutes against Bandai's 3.9 hours); they are a starting choice,
 # not a tuned result.
 seed: 1234
@@ -33,6 +33,7 @@ sources:
     reader: asf_amc
     path: ../shared/data/hdm05/hdm05.tar.xz
     captions: labels
+    min_seconds: 0.5        # one hop, kick or elbow-to-knee lasts 0.5-1 s
     weight: 8.0
     licence: "CC BY-SA 3.0: The data used in this project was obtained from HDM05. M. Müller, T. Röder, M. Clausen, B. Eberhardt, B. Krüger, A. Weber: Documentation Mocap Database HDM05. Technical report, No. CG-2007-2, ISSN 1610-8892, Universität Bonn, June 2007."
     labels:
@@ -52,6 +53,7 @@ sources:
     path: ../shared/data/deepmimic/deepmimic.tar.xz
     captions: labels
     split: train
+    min_seconds: 0.5        # jog and run are single 0.8 s cycles
     weight: 20.0
     licence: "MIT (xbpeng/DeepMimic); per-clip capture source undocumented upstream."
     exclude: ["humanoid3d_backflip"]   # the same motion as amp_humanoid_backflip (the corpora's READMEs)

@@ -67,6 +67,7 @@ class Source:
     split: str = "own"  # one of SPLIT_RULES
     labels: dict[str, str] = field(default_factory=dict)
     exclude: tuple[str, ...] = ()  # regular expressions on clip names: clips not taken (e.g. another source's copy)
+    min_seconds: float | None = None  # shorter clips are dropped; None: the config's min_seconds
 
     def action(self, label: str) -> str:
         return next((action for pattern, action in self.labels.items() if re.search(pattern, label)), label)
@@ -176,7 +177,8 @@ def _process_clip(job: Job) -> tuple[Source, Clip, str | None, list[tuple[dict, 
     base = presets()["default"].bone_lengths
     distribution = SkeletonDistribution(base=base, config=config["skeleton_distribution"])
     action = source.action(clip.label)
-    spans = windows(len(clip.positions), config["max_frames"], round(config["min_seconds"] * config["fps"]))
+    min_seconds = config["min_seconds"] if source.min_seconds is None else source.min_seconds
+    spans = windows(len(clip.positions), config["max_frames"], round(min_seconds * config["fps"]))
     out = []
     for w, (start, length) in enumerate(spans):
         window = align(clip.positions[start : start + length])
@@ -331,6 +333,7 @@ def build_dataset(
                 "licence": s.licence,
                 "weight": s.weight,
                 "split_rule": s.split,
+                "min_seconds": config["min_seconds"] if s.min_seconds is None else s.min_seconds,
                 **per_source[s.name],
                 "motions": {split: _counts(b, s.name) for split, b in buffers.items()},
             }
@@ -399,7 +402,7 @@ def _source_sections(card: dict[str, Any]) -> str:
         out.append(f"""### {name}
 
 - Reader `{s["reader"]}` on {s["path"]}; licence: **{s["licence"]}**; weight {s["weight"]}; split: {s["split_rule"]}.
-- Clips read: {s["clips_read"]}; excluded by the config: {len(s["excluded"])}{"".join(f" `{c}`" for c in s["excluded"])}; dropped as shorter than {card["config"]["min_seconds"]} s: {s["dropped_too_short"]}; skipped by the sanity checks: {len(s["skipped"])}{skipped}
+- Clips read: {s["clips_read"]}; excluded by the config: {len(s["excluded"])}{"".join(f" `{c}`" for c in s["excluded"])}; dropped as shorter than {s["min_seconds"]} s: {s["dropped_too_short"]}; skipped by the sanity checks: {len(s["skipped"])}{skipped}
 
 | action | {" | ".join(SPLITS)} |
 | --- | {" | ".join("---" for _ in SPLITS)} |
@@ -429,7 +432,7 @@ Paper (SkeleMotion-3D, §3.1): 14,616 motions, 29,233 skeleton configurations, 4
 captions, 5,371 unique words. Labelled sources get captions from their labels through the caption templates
 (model/dataset/captions.yaml), so their vocabulary is the templates'.
 
-- Clips read: {card["clips_read"]}; dropped as shorter than {card["config"]["min_seconds"]} s: {card["clips_dropped_too_short"]}; skipped by the sanity checks (NaN, a joint moving further than a leg in one frame, a bone drifting > 5 %): {card["clips_skipped"]}.
+- Clips read: {card["clips_read"]}; dropped as too short: {card["clips_dropped_too_short"]}; skipped by the sanity checks (NaN, a joint moving further than a leg in one frame, a bone drifting > 5 %): {card["clips_skipped"]}.
 - Per motion: the source rig plus {card["config"]["skeletons_per_motion"]} random skeletons; mirroring: {card["config"]["mirror"]}.
 - Splits: a source's own where it has them, else by clip: the SHA-256 of the clip name puts 2 in 20 clips in
   test, 1 in 20 in val, the rest in train (`split_by_clip`); a source with `split: train` is all train.

@@ -19,7 +19,7 @@ from ..rig import canonical_positions
 from ..skeleton import JOINT_NAMES
 
 JOINT_MAP_DIR = Path(__file__).with_name("joint_maps")
-_UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,7 @@ class JointMap:
 
     def canonical_positions(self, motion: BvhMotion) -> np.ndarray:
         """(T, 22, 3) canonical joint positions in metres from a BVH motion of this rig."""
-        return canonical_positions(self.entries, motion.names, motion.world_positions(_UNIT_SCALE[self.units]))
+        return canonical_positions(self.entries, motion.names, motion.world_positions(UNIT_SCALE[self.units]))
 
 
 @cache

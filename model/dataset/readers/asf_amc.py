@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sanity import clip_problem
-from .clip import FPS, Clip, SourceError, at_fps, to_canonical
+from ...rig import canonical_positions
+from ..sanity import clip_problem, rig_bones
+from .clip import FPS, Clip, SourceError, at_fps, mapping_of
 
 INCH_M = 0.0254
 _AMC_NAME = re.compile(r"HDM_(?P<actor>[a-z]+)_(?P<motion>.+)_\d+_(?P<fps>\d+)$", re.IGNORECASE)
@@ -178,13 +179,15 @@ def read_asf_amc(root: Path) -> Iterator[Clip]:
         skeleton, metres = read_asf(asf)
         world = skeleton.world_positions(read_amc(amc, skeleton), metres)
         fps = float(match["fps"]) if match else 120.0
-        positions = to_canonical(list(skeleton.names), list(skeleton.parents), _rest(skeleton), world)
+        names, parents = list(skeleton.names), list(skeleton.parents)
+        joints = mapping_of(names, parents, _rest(skeleton))
+        positions = canonical_positions(joints, names, world)
         relative = amc.relative_to(root)
         split = next((s for s in ("train", "val", "test") if s in relative.parts[:-1]), None)
         yield Clip(
             name=relative.as_posix(),
             positions=at_fps(positions, np.arange(len(positions)) / fps) if fps != FPS else positions,
-            problem=clip_problem(positions),
+            problem=clip_problem(positions, fps, (world, rig_bones(joints, names, parents))),
             label=match["motion"] if match else amc.parent.name,
             split=split,
         )

@@ -17,8 +17,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from ...bvh import parse_bvh
-from ..sanity import clip_problem
-from ..sources import load_joint_map
+from ...rig import canonical_positions
+from ..sanity import clip_problem, rig_bones
+from ..sources import UNIT_SCALE, load_joint_map
 from ..standardize import resample
 from .clip import FPS, Clip, SourceError
 
@@ -51,12 +52,16 @@ def read_bandai_item(item: tuple[str, str], joint_map: str = "bandai") -> Clip:
     match = NAME.search(name)
     assert match is not None
     motion = parse_bvh(text)
-    native = load_joint_map(joint_map).canonical_positions(motion)
+    rig = load_joint_map(joint_map)
+    world = motion.world_positions(UNIT_SCALE[rig.units])
+    native = canonical_positions(rig.entries, motion.names, world)
     return Clip(
         name=name,
         positions=resample(native, motion.fps, FPS),
         label=match["content"],
         style=match["style"],
         split=split_of(int(match["part"]), int(match["id"])),
-        problem=clip_problem(native),
+        problem=clip_problem(
+            native, motion.fps, (world, rig_bones(rig.entries, motion.names, [j.parent for j in motion.joints]))
+        ),
     )

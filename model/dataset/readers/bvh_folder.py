@@ -20,11 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from ...bvh import BvhError, parse_bvh
+from ...rig import canonical_positions
 from ...rig.bvh import infer_units, infer_up_axis
 from ...rig.rig import UNITS_M
-from ..sanity import clip_problem
+from ..sanity import clip_problem, rig_bones
 from ..standardize import resample
-from .clip import FPS, Z_UP_TO_Y_UP, Clip, SourceError, to_canonical
+from .clip import FPS, Z_UP_TO_Y_UP, Clip, SourceError, mapping_of
 
 Span = tuple[tuple[str, ...], float | None, float | None]  # captions, start_s, end_s
 
@@ -86,8 +87,10 @@ def read_bvh_folder(root: Path) -> Iterator[Clip]:
             raise SourceError(path, "its first frame is no person's height in m, cm, mm or in")
         world = world * UNITS_M[units] @ (Z_UP_TO_Y_UP.T if up == "Z" else np.eye(3))
         parents = [j.parent for j in motion.joints]
-        native = to_canonical(motion.names, parents, world[0], world)
-        positions, problem = resample(native, motion.fps, FPS), clip_problem(native)
+        joints = mapping_of(motion.names, parents, world[0])
+        native = canonical_positions(joints, motion.names, world)
+        bones = rig_bones(joints, motion.names, parents)
+        positions, problem = resample(native, motion.fps, FPS), clip_problem(native, motion.fps, (world, bones))
         for texts, start_s, end_s in captions.get(relative, [((), None, None)]):
             start = round((start_s or 0.0) * FPS)
             end = len(positions) if end_s is None else round(end_s * FPS)

@@ -32,9 +32,7 @@ class Clip:
     captions: tuple[str, ...] = ()  # the source's own sentences (none: captions come from the label)
     split: str | None = None  # the source's own split, where it has one
     style: str | None = None  # Bandai's style label (its captions say it)
-    # What sanity.clip_problem found, run at the source's own frame rate: resampling positions linearly to 20 fps
-    # (BVH) shortens fast bones by itself (Bandai's runs by 5–10 %), which the build repairs when it re-poses.
-    problem: str | None = None
+    problem: str | None = None  # what sanity.clip_problem found, at the source's own frame rate
 
 
 @cache
@@ -64,13 +62,18 @@ def _mapping(names: tuple[str, ...], parents: tuple[int, ...], rest: bytes, join
     return map_rig(names, parents, np.frombuffer(rest).reshape(-1, 3), joint_map=json.loads(joint_map)).joints
 
 
+def mapping_of(names: list[str], parents: list[int], rest: np.ndarray, joint_map: dict | None = None) -> dict:
+    """The entries `map_rig` chooses from the names and the (J, 3) rest pose (metres, Y up), `joint_map`
+    ({canonical: joint}) overriding; one mapping per distinct rig."""
+    key = (tuple(names), tuple(int(p) for p in parents), np.asarray(rest, np.float64).tobytes())
+    return _mapping(*key, json.dumps(joint_map or {}, sort_keys=True))
+
+
 def to_canonical(
     names: list[str], parents: list[int], rest: np.ndarray, world: np.ndarray, joint_map: dict | None = None
 ) -> np.ndarray:
-    """(T, J, 3) rig joint positions → (T, 22, 3), the joints chosen by `map_rig` from the names and the
-    (J, 3) rest pose (metres, Y up), `joint_map` ({canonical: joint}) overriding; one mapping per distinct rig."""
-    key = (tuple(names), tuple(int(p) for p in parents), np.asarray(rest, np.float64).tobytes())
-    return canonical_positions(_mapping(*key, json.dumps(joint_map or {}, sort_keys=True)), names, world)
+    """(T, J, 3) rig joint positions → (T, 22, 3) canonical ones (`mapping_of`)."""
+    return canonical_positions(mapping_of(names, parents, rest, joint_map), names, world)
 
 
 def frame_weights(times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

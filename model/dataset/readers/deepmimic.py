@@ -98,12 +98,10 @@ def read_deepmimic(root: Path, character: str = "characters/humanoid3d.txt") -> 
         times = np.concatenate([[0.0], np.cumsum(frames[:-1, 0])])
         world = world_positions(at_fps_frames(frames, times, types), parents, offsets, types)
         rest = world_positions(_rest_frame(types), parents, offsets, types)[0]
-        positions = to_canonical(names, parents, rest, world, joint_map)
+        native = world_positions(frames, parents, offsets, types)
         yield Clip(
             name=path.relative_to(root).as_posix(),
-            positions=positions,
+            positions=to_canonical(names, parents, rest, world, joint_map),
             label=path.stem.removeprefix("humanoid3d_"),
-            problem=clip_problem(
-                to_canonical(names, parents, rest, world_positions(frames, parents, offsets, types), joint_map)
-            ),
+            problem=clip_problem(to_canonical(names, parents, rest, native, joint_map), 1 / np.median(np.diff(times))),
         )

@@ -56,5 +56,5 @@ def read_humanml3d(root: Path) -> Iterator[Clip]:
                 label="",
                 captions=tuple(captions),
                 split=split_of.get(clip_id),
-                problem=clip_problem(positions[start:end]),
+                problem=clip_problem(positions[start:end], FPS),
             )

@@ -78,6 +78,7 @@ def read_poselib(root: Path) -> Iterator[Clip]:
             positions=positions,
             label=_label(path.stem),
             problem=clip_problem(
-                to_canonical(names, parents, rest @ Z_UP_TO_Y_UP.T, native @ Z_UP_TO_Y_UP.T, joint_map)
+                to_canonical(names, parents, rest @ Z_UP_TO_Y_UP.T, native @ Z_UP_TO_Y_UP.T, joint_map),
+                fps,
             ),
         )
