@@ -70,8 +70,12 @@ def _data_build_args(p: argparse.ArgumentParser) -> None:
 
 def _data_build(args: argparse.Namespace) -> int:
     from omniskel.model.dataset.build import build_dataset
+    from omniskel.model.dataset.readers import SourceError
 
-    card = build_dataset(args.config, args.out, sources=args.source, progress=not args.quiet)
+    try:
+        card = build_dataset(args.config, args.out, sources=args.source, progress=not args.quiet)
+    except (SourceError, ValueError) as e:  # one line: the file (or source) and what is wrong
+        raise SystemExit(f"data build: {e}") from None
     return _print({"out": args.out, **card["all"], "build_seconds": card["build_seconds"]})
 
 

@@ -235,3 +235,77 @@ def test_bone_drift_is_measured_on_the_source_rig(corpora):
     clip = next(c for c in READERS["asf_amc"](corpora / "hdm05" / "train" / "1") if c.name.endswith("002_120.amc"))
     assert clip.problem is None
     assert "drift" in clip_problem(clip.positions, FPS)
+
+
+def test_quick_build_from_sources(corpora, bvh_files, tmp_path, capsys):
+    """`omniskel data build --source KIND=DIR …`: default readers, own captions else labels, splits by clip where
+    a source has none (never by window), licences and counts per source, split and action in the card, a clip
+    failing the sanity checks skipped and listed."""
+    from omniskel.cli import main
+
+    texts = "a person walks forward.#a/DET#0.0#0.0\nthe person stops.#the/DET#2.5#5.0\n"
+    hml = humanml3d_copy(tmp_path, texts, {"train": "012314\n"})
+    broken = np.load(HUMANML3D / "new_joints" / "012314.npy")
+    broken[40, 3] = np.nan
+    np.save(hml / "new_joints" / "000001.npy", broken)
+    deepmimic = tmp_path / "deepmimic"
+    (deepmimic / "motions").mkdir(parents=True)
+    (deepmimic / "characters").symlink_to(corpora / "deepmimic" / "characters")
+    for action in ("cartwheel", "dance_a", "walk", "jump", "punch"):
+        name = f"humanoid3d_{action}.txt"
+        (deepmimic / "motions" / name).symlink_to(corpora / "deepmimic" / "motions" / name)
+    out = tmp_path / "built"
+    flags = ["--source", f"humanml3d={hml}", "--source", f"deepmimic={deepmimic}", "--source", f"bvh={bvh_files}"]
+    assert main(["data", "build", *flags, "--out", str(out), "--quiet"]) == 0
+    card = json.loads((out / "card.json").read_text())
+    assert list(card["sources"]) == ["humanml3d", "deepmimic", "bvh"]
+    assert card["sources"]["humanml3d"]["skipped"] == {"000001": "NaN or infinite positions"}
+    assert card["sources"]["humanml3d"]["motions"]["train"] == {"": 4}  # 2 clips (whole, segment) × mirrored
+    assert card["sources"]["deepmimic"]["clips_read"] == 5
+    motions = {split: json.loads((out / split / "motions.json").read_text()) for split in ("train", "val", "test")}
+    clips_in = {split: {(m["corpus"], m["source"]) for m in ms} for split, ms in motions.items()}
+    assert not clips_in["train"] & clips_in["test"] and not clips_in["train"] & clips_in["val"]
+    by_source = {(m["corpus"], m["source"]): m for ms in motions.values() for m in ms if not m["mirrored"]}
+    assert by_source[("humanml3d", "012314")]["captions"] == ["a person walks forward."]
+    assert "cartwheel" in " ".join(by_source[("deepmimic", "motions/humanoid3d_cartwheel.txt")]["captions"])
+    assert "'dance a'" in by_source[("deepmimic", "motions/humanoid3d_dance_a.txt")]["captions"][0]
+    card_text = (out / "DATASET_CARD.md").read_text()
+    assert "`000001`: NaN or infinite positions" in card_text and "### deepmimic" in card_text
+    assert "not stated: check the corpus's own terms" in card_text
+
+
+def test_a_source_that_cannot_be_read_stops_the_build_with_one_line(tmp_path, capsys):
+    from omniskel.cli import main
+
+    root = humanml3d_copy(tmp_path, "a person walks\n", {})
+    with pytest.raises(SystemExit) as stop:
+        main(["data", "build", "--source", f"humanml3d={root}", "--out", str(tmp_path / "out"), "--quiet"])
+    message = str(stop.value)
+    assert message.count("\n") == 0 and "012314.txt: line 1 is not caption#tokens#start#end" in message
+    with pytest.raises(SystemExit, match="--source 'nope': expected KIND=DIR"):
+        main(["data", "build", "--source", "nope", "--source", "x=y", "--out", str(tmp_path / "out"), "--quiet"])
+
+
+def test_split_by_clip_is_deterministic_and_keeps_segments_together():
+    from omniskel.model.dataset.build import split_by_clip
+
+    names = [f"clip_{i:03d}.bvh" for i in range(400)]
+    splits = [split_by_clip(n) for n in names]
+    assert splits == [split_by_clip(n) for n in names]
+    share = {s: splits.count(s) / len(names) for s in ("train", "val", "test")}
+    assert 0.05 < share["test"] < 0.15 and 0.02 < share["val"] < 0.09
+    assert all(split_by_clip(f"{n}#10-30") == split_by_clip(n) for n in names[:50])
+
+
+@pytest.mark.slow
+def test_mixed_build(tmp_path):
+    """The full mix of configs/data/mix.yaml (five corpora, about two minutes on two cores)."""
+    from omniskel.model.dataset.build import build_dataset
+
+    from .conftest import ROOT
+
+    card = build_dataset(ROOT / "configs" / "data" / "mix.yaml", tmp_path, progress=False)
+    assert set(card["sources"]) == {"bandai", "hdm05", "deepmimic", "amp", "ase"}
+    assert card["sources"]["bandai"]["clips_read"] == 3076 and card["sources"]["hdm05"]["clips_read"] == 288
+    assert card["sources"]["hdm05"]["motions"]["test"]  # HDM05's own test actors
+    assert card["sources"]["deepmimic"]["excluded"] == ["motions/humanoid3d_backflip.txt"]

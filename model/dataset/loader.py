@@ -55,9 +55,10 @@ class SkeleMotion:
         return np.array(self.positions[s : s + n]), self.skeletons[self.skeleton[index]]
 
     def _windows(self, batch_size: int, frames: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """Motions long enough for `frames`, drawn ∝ their number of windows, and a start frame for each."""
+        """Motions long enough for `frames`, drawn ∝ their number of windows × their source's weight (corpus
+        config), and a start frame for each."""
         lengths = np.array([self.motion_frames(m) for m in range(len(self))])
-        weight = np.clip(lengths - frames + 1, 0, None).astype(float)
+        weight = np.clip(lengths - frames + 1, 0, None) * np.array([m.get("weight", 1.0) for m in self.motions])
         if weight.sum() == 0:
             raise ValueError(f"no motion in split {self.split!r} has {frames} frames")
         motions = rng.choice(len(self), size=batch_size, p=weight / weight.sum())
