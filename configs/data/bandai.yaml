@@ -1,6 +1,7 @@
 # SkeleMotion-style dataset from the Bandai Namco corpus (omniskel data build).
 source: ../shared/data/bandai/bandai_bvh.tar.xz
 rig: bandai                 # joint map: model/dataset/joint_maps/bandai.json
+licence: "CC BY-NC 4.0: Bandai Namco Research Motion Dataset, Bandai Namco Entertainment Inc. Non-commercial."
 seed: 1234
 fps: 20                     # HumanML3D standard
 min_seconds: 1.0            # shorter clips are dropped. HumanML3D uses 2 s, but 445 of the corpus's ~1,000
