@@ -20,7 +20,6 @@ build time and peak memory. A rebuild with unchanged inputs (files, config, this
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
@@ -31,7 +30,7 @@ import time
 from collections import Counter
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +48,7 @@ from .standardize import align, mirror, windows
 SPLITS = ("train", "val", "test", "test1")
 SPLIT_RULES = ("own", "by_clip", "train")  # the source's own split (else by clip), always by clip, all in train
 UNSTYLED = "unstyled"  # the captions.yaml style of sources without style labels
+KINDS = (*READERS, "bandai")  # Bandai's reader is split in two (parsed in the workers), the others are READERS
 UNKNOWN_LICENCE = "not stated: check the corpus's own terms before using a model trained on it"
 
 
@@ -80,11 +80,11 @@ def split_by_clip(name: str) -> str:
     return "test" if bucket < 2 else "val" if bucket == 2 else "train"
 
 
-def parse_source_flag(flag: str, config: dict[str, Any]) -> Source:
+def parse_source_flag(flag: str) -> Source:
     """`--source KIND=DIR` (a reader with its defaults) → a Source."""
     kind, sep, path = flag.partition("=")
-    if not sep or kind not in (*READERS, "bandai"):
-        raise ValueError(f"--source {flag!r}: expected KIND=DIR with KIND one of {', '.join((*READERS, 'bandai'))}")
+    if not sep or kind not in KINDS:
+        raise ValueError(f"--source {flag!r}: expected KIND=DIR with KIND one of {', '.join(KINDS)}")
     return Source(name=kind, reader=kind, path=Path(path), joint_map="bandai" if kind == "bandai" else None)
 
 
@@ -93,12 +93,13 @@ def sources_of(config: dict[str, Any], flags: list[str] | None = None) -> list[S
     `--source PATH` the one-source config's tarball, else the config's `sources` (or `source` + `rig`)."""
     flags = list(flags or [])
     if any("=" in f for f in flags):
-        sources = [parse_source_flag(f, config) for f in flags]
-        count = Counter()
+        count: Counter[str] = Counter()
         out = []
-        for s in sources:
-            count[s.name] += 1
-            out.append(s if count[s.name] == 1 else Source(**{**s.__dict__, "name": f"{s.name}-{count[s.name]}"}))
+        for source in map(parse_source_flag, flags):
+            count[source.name] += 1
+            out.append(
+                source if count[source.name] == 1 else replace(source, name=f"{source.name}-{count[source.name]}")
+            )
         return out
     if "sources" in config:
         return [
@@ -112,8 +113,8 @@ def sources_of(config: dict[str, Any], flags: list[str] | None = None) -> list[S
 
 def check_sources(sources: list[Source]) -> None:
     for s in sources:
-        if s.reader not in (*READERS, "bandai"):
-            raise ValueError(f"source {s.name}: reader {s.reader!r} is not one of {', '.join((*READERS, 'bandai'))}")
+        if s.reader not in KINDS:
+            raise ValueError(f"source {s.name}: reader {s.reader!r} is not one of {', '.join(KINDS)}")
         if s.split not in SPLIT_RULES:
             raise ValueError(f"source {s.name}: split {s.split!r} is not one of {', '.join(SPLIT_RULES)}")
         if not s.path.exists():
@@ -204,7 +205,7 @@ def _process_clip(job: Job) -> tuple[Source, Clip, str | None, list[tuple[dict, 
 
 def _without_positions(clip: Clip) -> Clip:
     """What the main process keeps of a clip (its name, labels and split): no need to send the frames back."""
-    return dataclasses.replace(clip, positions=np.zeros((0, 22, 3)))
+    return replace(clip, positions=np.zeros((0, 22, 3)))
 
 
 def unpacked(source: Source, cache: Path) -> Path:
