@@ -152,7 +152,9 @@ def test_humanml3d_layout(tmp_path):
         "someone strolls ahead.#someone/PRON stroll/VERB ahead/ADV#0.0#0.0\n"
         "the person stops.#the/DET person/NOUN stop/VERB#2.5#5.0\n"
     )
-    clips = list(READERS["humanml3d"](humanml3d_copy(tmp_path, texts, {"train": "000001\n", "test": "012314\n"})))
+    root = humanml3d_copy(tmp_path, texts, {"train": "000001\n", "test": "012314\n"})
+    (root / "new_joints" / "M012314.npy").symlink_to(HUMANML3D / "new_joints" / "012314.npy")  # its mirror: skipped
+    clips = list(READERS["humanml3d"](root))
     assert [c.name for c in clips] == ["012314", "012314#50-100"]
     whole, segment = clips
     assert whole.captions == ("a person walks forward.", "someone strolls ahead.") and whole.label == ""

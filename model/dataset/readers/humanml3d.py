@@ -3,6 +3,7 @@
 A texts line is `caption#tokens#start#end`, start and end in seconds: 0 and 0 (or NaN) mean the whole clip;
 otherwise the caption describes frames [int(start·20), int(end·20)) only, which HumanML3D treats as a clip
 of its own (named `<id>#<start frame>-<end frame>`, in the split of its id). Ids in no split file get None.
+HumanML3D's mirrored copies (`M<id>` beside `<id>`) are not read: the build mirrors every clip itself.
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ def read_humanml3d(root: Path) -> Iterator[Clip]:
         if (root / f"{split}.txt").exists():
             split_of.update({line.strip(): split for line in (root / f"{split}.txt").read_text().split() if line})
     for path in sorted((root / "new_joints").glob("*.npy")):
+        if path.stem.startswith("M") and path.with_name(path.name[1:]).exists():
+            continue
         positions = np.load(path, allow_pickle=False)
         if positions.ndim != 3 or positions.shape[1:] != (22, 3):
             raise SourceError(path, f"joints of shape {positions.shape}; HumanML3D's are (T, 22, 3)")
