@@ -137,6 +137,9 @@ class Skeleton:
 Number = Annotated[float, Field(strict=True)]
 
 
+RIG_ID_PATTERN = r"^rig_[0-9a-f]{32}$"  # model/rig/report.py's rig_id: the file's content address
+
+
 class SkeletonSpec(BaseModel):
     """Skeleton JSON as users send it. Validated into a `Skeleton` by `resolve_skeleton`."""
 
@@ -163,6 +166,12 @@ class SkeletonSpec(BaseModel):
     offsets: dict[str, tuple[Number, Number, Number]] = Field(
         default_factory=dict,
         description="Optional rest-pose vectors parent → child; they fix length and rest direction.",
+    )
+    rig_id: str | None = Field(
+        None,
+        pattern=RIG_ID_PATTERN,
+        description="A rig registered with POST /v1/rigs (given alone): generate on its measured skeleton and "
+        "write the file on its own joints.",
     )
 
 
@@ -229,6 +238,9 @@ def resolve_skeleton(data: SkeletonSpec | dict[str, Any] | None) -> Skeleton:
     def error(loc: list[Any], msg: str) -> None:
         errors.append({"loc": ["skeleton", *loc], "msg": msg})
 
+    if data.get("rig_id") is not None:  # a rig lives in the service that registered it, not in the JSON
+        raise SkeletonError([{"loc": ["skeleton", "rig_id"], "msg": "a rig id is resolved by the service that "
+                              "registered the rig (POST /v1/rigs); elsewhere give the rig file"}])  # fmt: skip
     for key in data:
         if key not in SkeletonSpec.model_fields:
             error([key], f"unknown field; allowed: {', '.join(SkeletonSpec.model_fields)}")

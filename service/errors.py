@@ -41,11 +41,15 @@ class ErrorKind:
 
 # The one mapping table (serving-notes §6.5): 429 = try again later, 503 = this replica cannot serve now.
 INVALID_REQUEST = ErrorKind("invalid_request", 422, grpc.StatusCode.INVALID_ARGUMENT)
-PAYLOAD_TOO_LARGE = ErrorKind("payload_too_large", 413, grpc.StatusCode.INVALID_ARGUMENT)
+PAYLOAD_TOO_LARGE = ErrorKind("payload_too_large", 413, grpc.StatusCode.RESOURCE_EXHAUSTED)  # as gRPC core's limit
 NOT_ACCEPTABLE = ErrorKind("not_acceptable", 406, grpc.StatusCode.INVALID_ARGUMENT)
 UNSUPPORTED_MEDIA_TYPE = ErrorKind("unsupported_media_type", 415, grpc.StatusCode.INVALID_ARGUMENT)
 UNAUTHORIZED = ErrorKind("unauthorized", 401, grpc.StatusCode.UNAUTHENTICATED)
 NOT_FOUND = ErrorKind("not_found", 404, grpc.StatusCode.NOT_FOUND)
+# Rig files (POST /v1/rigs): the codes of model/rig's errors, and a rig id this key has not registered.
+INVALID_RIG_FILE = ErrorKind("invalid_rig_file", 422, grpc.StatusCode.INVALID_ARGUMENT)
+UNMAPPABLE_RIG = ErrorKind("unmappable_rig", 422, grpc.StatusCode.INVALID_ARGUMENT)
+UNKNOWN_RIG = ErrorKind("unknown_rig", 404, grpc.StatusCode.NOT_FOUND)
 METHOD_NOT_ALLOWED = ErrorKind("method_not_allowed", 405, grpc.StatusCode.UNIMPLEMENTED)
 GONE = ErrorKind("gone", 410, grpc.StatusCode.NOT_FOUND)
 CONFLICT = ErrorKind("conflict", 409, grpc.StatusCode.FAILED_PRECONDITION)

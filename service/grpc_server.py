@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import time
 from collections.abc import AsyncIterator
@@ -26,6 +27,7 @@ from .grpc_gen import motion_pb2, motion_pb2_grpc
 from .jobs import progress_of
 from .logs import request_context
 from .request_to_file import generate_file, parse_body
+from .rigs import rig_format
 from .runtime import Runtime, request_id
 
 log = logging.getLogger("omniskel.grpc")
@@ -64,6 +66,8 @@ def request_to_body(request: motion_pb2.GenerateRequest) -> dict:
             skeleton["bone_lengths"] = dict(sk.bone_lengths)
         if sk.offsets:
             skeleton["offsets"] = {bone: [v.x, v.y, v.z] for bone, v in sk.offsets.items()}
+        if sk.HasField("rig_id"):
+            skeleton["rig_id"] = sk.rig_id
         body["skeleton"] = skeleton
     return body
 
@@ -73,13 +77,19 @@ def to_response(motion: MotionFile, rid: str) -> motion_pb2.GenerateResponse:
     return motion_pb2.GenerateResponse(data=motion.data, timings_s=motion.timings, request_id=rid, **metadata)
 
 
+def to_rig_report(report: dict) -> motion_pb2.RigReport:
+    return motion_pb2.RigReport(rig_id=report["rig_id"], report_json=json.dumps(report))
+
+
 @dataclass
 class _Call:
-    """A generation call once admitted: its request id, validated body and file format."""
+    """A call once authorised: its request id and owner; a generation's validated body, file format and rig."""
 
     rid: str | None = None
+    owner: str = ""
     body: Any = None
     fmt: str = ""
+    rig: Any = None  # (RigReport, rig file bytes) when the skeleton names a registered rig
 
 
 class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
@@ -95,10 +105,8 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
         return remaining if remaining is not None and remaining < 1e8 else None
 
     @contextlib.asynccontextmanager
-    async def _generation(
-        self, route: str, request: motion_pb2.GenerateRequest, context: grpc.aio.ServicerContext
-    ) -> AsyncIterator[_Call]:
-        """What Generate and GenerateStream share: authorise and parse, turn a ServiceError raised anywhere in
+    async def _call(self, route: str, context: grpc.aio.ServicerContext) -> AsyncIterator[_Call]:
+        """What every MotionService call but ListPresets shares: authorise, turn a ServiceError raised anywhere in
         the call into its rich status, and count the call in the request metrics."""
         started, call, code = time.monotonic(), _Call(), grpc.StatusCode.OK
         metadata = dict(context.invocation_metadata() or ())
@@ -106,10 +114,8 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
         with request_context(call.rid):
             try:
                 self._authorize(metadata)
-                call.body = parse_body(request_to_body(request))
-                call.fmt = call.body.format or DEFAULT_FORMAT
-                with self.runtime.quota(self.runtime.owner_of(metadata.get("authorization"))):
-                    yield call
+                call.owner = self.runtime.owner_of(metadata.get("authorization"))
+                yield call
             except ServiceError as exc:
                 code = exc.kind.grpc_status
                 await context.abort_with_status(exc.grpc_status(call.rid))
@@ -129,9 +135,27 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
                 summary = {"method": route, "status": code.name, "duration_ms": round(elapsed * 1000, 2)}
                 log.info("request", extra={**summary, "format": call.fmt, "model_id": self.runtime.engine.model_id})
 
+    @contextlib.asynccontextmanager
+    async def _generation(
+        self, route: str, request: motion_pb2.GenerateRequest, context: grpc.aio.ServicerContext
+    ) -> AsyncIterator[_Call]:
+        """What Generate and GenerateStream share: a call (see _call) whose request is parsed, its rig found and
+        counted in its key's quota. The server takes rig-sized messages, so a request's own limit is checked here."""
+        async with self._call(route, context) as call:
+            limit = self.runtime.settings.max_body_bytes
+            if request.ByteSize() > limit:
+                raise ServiceError(errors.PAYLOAD_TOO_LARGE, f"request message exceeds {limit} bytes")
+            call.body = parse_body(request_to_body(request))
+            call.fmt = call.body.format or DEFAULT_FORMAT
+            call.rig = await self.runtime.rigs.for_body(call.owner, call.body)
+            with self.runtime.quota(call.owner):
+                yield call
+
     async def Generate(self, request, context):
         async with self._generation("Generate", request, context) as call:
-            motion = await generate_file(self.runtime.engine, call.body, call.fmt, deadline_s=self._deadline(context))
+            motion = await generate_file(
+                self.runtime.engine, call.body, call.fmt, deadline_s=self._deadline(context), rig=call.rig
+            )
             return to_response(motion, call.rid)
 
     async def GenerateStream(self, request, context) -> AsyncIterator[motion_pb2.GenerateEvent]:
@@ -139,7 +163,12 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
             events: asyncio.Queue[str] = asyncio.Queue()
             task = asyncio.ensure_future(
                 generate_file(
-                    self.runtime.engine, call.body, call.fmt, self._deadline(context), on_stage=events.put_nowait
+                    self.runtime.engine,
+                    call.body,
+                    call.fmt,
+                    self._deadline(context),
+                    on_stage=events.put_nowait,
+                    rig=call.rig,
                 )
             )
             try:
@@ -156,6 +185,24 @@ class MotionServicer(motion_pb2_grpc.MotionServiceServicer):
                 yield motion_pb2.GenerateEvent(result=to_response(task.result(), call.rid))
             finally:
                 task.cancel()  # no-op when done; drops the work when the client went away mid-stream
+
+    async def RegisterRig(self, request, context):
+        async with self._call("RegisterRig", context) as call:
+            limit = self.runtime.settings.max_rig_bytes
+            if len(request.data) > limit:
+                raise ServiceError(errors.PAYLOAD_TOO_LARGE, f"rig file exceeds {limit} bytes")
+            fmt = rig_format(None, request.format, loc=("format",))
+            joint_map = dict(request.joint_map) or None
+            return to_rig_report(await self.runtime.rigs.register(call.owner, request.data, fmt, joint_map))
+
+    async def GetRig(self, request, context):
+        async with self._call("GetRig", context) as call:
+            return to_rig_report((await self.runtime.rigs.get(call.owner, request.rig_id)).report)
+
+    async def DeleteRig(self, request, context):
+        async with self._call("DeleteRig", context) as call:
+            await self.runtime.rigs.delete(call.owner, request.rig_id)
+            return motion_pb2.DeleteRigResponse()
 
     async def ListPresets(self, request, context):
         try:
@@ -198,7 +245,7 @@ class HealthBridge:
 async def create_server(runtime: Runtime, host: str) -> tuple[grpc.aio.Server, int]:
     """Build and start the gRPC server on host:grpc_port; returns it and the bound port."""
     settings = runtime.settings
-    limit = max(settings.max_body_bytes, 4096)
+    limit = max(settings.max_body_bytes, settings.max_rig_bytes + 4096)  # a rig file and its few fields
     server = grpc.aio.server(
         options=[("grpc.max_receive_message_length", limit), ("grpc.so_reuseport", 0)],
         maximum_concurrent_rpcs=settings.max_grpc_streams,

@@ -16,6 +16,8 @@ from omniskel.model.errors import InvalidInputError
 from omniskel.model.export import registry
 from omniskel.model.motion_file import MotionFile, motion_file
 from omniskel.model.request import DEFAULT_FORMAT, REQUEST_FIELDS, GenerationRequest, RequestField
+from omniskel.model.rig import RigReport
+from omniskel.model.rig.write import check_output
 from omniskel.model.skeleton import SkeletonSpec, resolve_skeleton, spec_errors
 
 from . import errors
@@ -139,12 +141,18 @@ async def generate_file(
     fmt: str,
     deadline_s: float | None = None,
     on_stage: Callable[[str], None] | None = None,
+    rig: tuple[RigReport, bytes] | None = None,
 ) -> MotionFile:
     """Resolve the skeleton, queue the generation, export the file (its timings: queue, the pipeline's stages,
-    "pipeline" for their total, export, total). Raises ServiceError only."""
+    "pipeline" for their total, export, total). `rig`: the registered rig the body names (rigs.py's for_body),
+    generated on its measured skeleton and written on its joints. Raises ServiceError only."""
     started = time.monotonic()
     try:
-        skeleton = resolve_skeleton(body.skeleton)
+        if rig is not None:
+            check_output(rig[0].rig, fmt)  # before generating: a format this rig cannot be written in
+            skeleton = rig[0].skeleton
+        else:
+            skeleton = resolve_skeleton(body.skeleton)
     except InvalidInputError as exc:
         raise invalid_request(exc.details) from None
     carried = [
@@ -157,7 +165,7 @@ async def generate_file(
     export_started = time.monotonic()
     try:
         with engine.exporting():
-            motion = await asyncio.to_thread(motion_file, result, skeleton, fmt, body.fps)
+            motion = await asyncio.to_thread(motion_file, result, skeleton, fmt, body.fps, rig)
     except InvalidInputError as exc:
         raise invalid_request(exc.details) from None
     done = time.monotonic()

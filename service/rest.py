@@ -31,6 +31,7 @@ from .jobs import PROGRESS_STAGES, job_status
 from .logs import request_context
 from .page import add_page
 from .request_to_file import GenerateBody, generate_file, negotiate_format
+from .rigs import MEDIA_FORMATS, parse_joint_map, rig_format
 from .runtime import Runtime, request_id
 from .settings import PROBE_PATHS
 
@@ -38,6 +39,7 @@ log = logging.getLogger("omniskel.rest")
 
 DISCONNECT_POLL_S = 0.05
 REQUEST_ID_HEADER = "X-Request-Id"
+RIGS_PATH = "/v1/rigs"  # its POST body is a rig file: max_rig_bytes instead of max_body_bytes
 # What a file response says about its file, header → value; CORS exposes exactly these (and the request id).
 FILE_HEADERS: dict[str, Callable[[MotionFile], str]] = {
     "Content-Disposition": lambda motion: f'attachment; filename="{motion.filename}"',
@@ -47,6 +49,12 @@ FILE_HEADERS: dict[str, Callable[[MotionFile], str]] = {
     "X-Omniskel-Fps": lambda motion: str(motion.fps),
     "Server-Timing": lambda motion: ", ".join(f"{k};dur={v * 1000:.1f}" for k, v in motion.timings.items()),
 }
+
+
+def body_limit(settings: Any, scope: Scope) -> int:
+    """The body size a request may send: a rig file up to max_rig_bytes, anything else max_body_bytes."""
+    is_rig_file = scope["method"] == "POST" and scope["path"].rstrip("/") == RIGS_PATH
+    return settings.max_rig_bytes if is_rig_file else settings.max_body_bytes
 
 
 def _error_response(exc: ServiceError, rid: str | None) -> JSONResponse:
@@ -68,7 +76,7 @@ class EdgeMiddleware:
         headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
         rid = request_id(headers.get("x-request-id"))
         scope.setdefault("state", {})["request_id"] = rid
-        limit = self.runtime.settings.max_body_bytes
+        limit = body_limit(self.runtime.settings, scope)
         started = time.monotonic()
         status = {"code": 500, "sent": False}
 
@@ -196,7 +204,8 @@ def create_app(runtime: Runtime) -> FastAPI:
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         if isinstance(exc.__cause__, _BodyTooLargeError):  # FastAPI turns errors while reading the body into 400s
-            too_large = ServiceError(errors.PAYLOAD_TOO_LARGE, f"request body exceeds {settings.max_body_bytes} bytes")
+            limit = body_limit(settings, request.scope)
+            too_large = ServiceError(errors.PAYLOAD_TOO_LARGE, f"request body exceeds {limit} bytes")
             return _error_response(too_large, rid_of(request))
         if exc.status_code == 400:  # FastAPI's "error parsing the body" (e.g. bytes that are not UTF-8)
             invalid = ServiceError(
@@ -300,8 +309,10 @@ def create_app(runtime: Runtime) -> FastAPI:
         fmt = negotiate_format(body.format, accept)
         request.scope["state"]["format"] = fmt
         deadline = deadline_of(x_omniskel_deadline_s)
-        with runtime.quota(runtime.owner_of(authorization)):
-            motion = await until_disconnect(request, generate_file(engine, body, fmt, deadline_s=deadline))
+        owner = runtime.owner_of(authorization)
+        rig = await runtime.rigs.for_body(owner, body)
+        with runtime.quota(owner):
+            motion = await until_disconnect(request, generate_file(engine, body, fmt, deadline_s=deadline, rig=rig))
         return file_response(motion)
 
     # ---- async jobs ------------------------------------------------------------------------------------------
@@ -325,6 +336,9 @@ def create_app(runtime: Runtime) -> FastAPI:
         authorization: str | None = Header(None, include_in_schema=False),
     ) -> JSONResponse:
         fmt = negotiate_format(body.format, accept)
+        if body.skeleton is not None and body.skeleton.rig_id is not None:
+            msg = "a registered rig is not available to async jobs yet: use POST /v1/generate"
+            raise invalid_request([{"loc": ["skeleton", "rig_id"], "msg": msg}])
         if not engine.ready:  # refuse now rather than accept a job that fails at once
             kind = errors.DRAINING if engine.state in ("draining", "stopped") else errors.NOT_READY
             raise ServiceError(kind, f"not accepting requests: {engine.state_reason}")
@@ -369,6 +383,50 @@ def create_app(runtime: Runtime) -> FastAPI:
     async def cancel_job(job_id: str, authorization: str | None = Header(None, include_in_schema=False)) -> dict:
         job = await runtime.jobs.cancel(job_id, runtime.owner_of(authorization))
         return job_status(job, status_url(job_id))
+
+    # ---- registered rigs -------------------------------------------------------------------------------------
+
+    rig_file_types = {media: {"schema": {"type": "string", "format": "binary"}} for media in MEDIA_FORMATS}
+    rig_file_types["application/octet-stream"] = {"schema": {"type": "string", "format": "binary"}}
+
+    @app.post(
+        RIGS_PATH,
+        status_code=201,
+        summary="Register your character's rig file; answers how its joints were understood",
+        openapi_extra={"requestBody": {"required": True, "content": rig_file_types}},
+        responses={**read_errors, **_err(413, 415, 422)},
+        dependencies=auth,
+        tags=["rigs"],
+    )
+    async def register_rig(
+        request: Request,
+        format: str | None = Query(None, description="Rig format (bvh, gltf, glb, usda, usdc, usdz); needed for "
+                                   "application/octet-stream, else from the content type."),
+        joint_map: str | None = Query(None, description='JSON {canonical_joint: your_joint} overriding the '
+                                      'automatic mapping, e.g. {"spine3": "Chest"}.'),
+        authorization: str | None = Header(None, include_in_schema=False),
+    ) -> JSONResponse:  # fmt: skip
+        fmt = rig_format(request.headers.get("content-type"), format)
+        mapping = parse_joint_map(joint_map)
+        data = await request.body()
+        report = await runtime.rigs.register(runtime.owner_of(authorization), data, fmt, mapping)
+        return JSONResponse(report, status_code=201, headers={"Location": f"{RIGS_PATH}/{report['rig_id']}"})
+
+    @app.get(f"{RIGS_PATH}/{{rig_id}}", responses={**read_errors, **_err(404)}, dependencies=auth, tags=["rigs"])
+    async def get_rig(rig_id: str, authorization: str | None = Header(None, include_in_schema=False)) -> dict:
+        return (await runtime.rigs.get(runtime.owner_of(authorization), rig_id)).report
+
+    @app.delete(
+        f"{RIGS_PATH}/{{rig_id}}",
+        status_code=204,
+        response_class=Response,
+        responses={**read_errors, **_err(404)},
+        dependencies=auth,
+        tags=["rigs"],
+    )
+    async def delete_rig(rig_id: str, authorization: str | None = Header(None, include_in_schema=False)) -> Response:
+        await runtime.rigs.delete(runtime.owner_of(authorization), rig_id)
+        return Response(status_code=204)
 
     # ---- catalogue -------------------------------------------------------------------------------------------
 

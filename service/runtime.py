@@ -19,6 +19,7 @@ from .engine import Engine
 from .errors import ServiceError
 from .jobs import JobService
 from .metrics import Metrics
+from .rigs import RigService
 from .settings import Settings
 
 _REQUEST_ID = re.compile(r"^[A-Za-z0-9._:-]{1,64}$")
@@ -50,6 +51,7 @@ class Runtime:
     metrics: Metrics
     engine: Engine
     jobs: JobService
+    rigs: RigService
     keys: KeyRing
     bundle_path: Path | None = None
     inflight: Counter[str] = field(default_factory=Counter)  # generations in flight per owner (key digest)
@@ -61,6 +63,7 @@ class Runtime:
             metrics=metrics,
             engine=engine,
             jobs=JobService(settings, engine, metrics),
+            rigs=RigService(settings),
             keys=KeyRing(settings),
             bundle_path=bundle_path,
         )

@@ -171,6 +171,7 @@ class OmniskelServer:
         log.info("drain %s", "complete" if idle else f"timed out after {s.drain_timeout_s:g} s; failing the rest")
         # running jobs may store their results in the time left; the rest go back to the store's queue
         await self.runtime.jobs.close(max(0.0, s.drain_timeout_s - (asyncio.get_running_loop().time() - drain_started)))
+        self.runtime.rigs.close()
         await self.engine.close()
         http.should_exit = True
         await grpc_server.stop(grace=1.0)

@@ -98,6 +98,9 @@ class Settings(BaseSettings):
 
     # HTTP limits and jobs
     max_body_bytes: int = Field(64 * 1024, ge=1024, description="Larger request bodies get 413.")
+    max_rig_bytes: int = Field(
+        32 * 1024 * 1024, ge=1024, description="Larger rig files (POST /v1/rigs) get 413 (the readers take 32 MiB)."
+    )
     max_connections: int = Field(1000, ge=1, description="Open HTTP connections beyond which new requests get 503.")
     request_head_timeout_s: float = Field(
         10.0, gt=0, description="A connection that has not sent a whole request head within this is closed."

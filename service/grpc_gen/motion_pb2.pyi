@@ -35,7 +35,7 @@ class Vec3(_message.Message):
     def __init__(self, x: _Optional[float] = ..., y: _Optional[float] = ..., z: _Optional[float] = ...) -> None: ...
 
 class Skeleton(_message.Message):
-    __slots__ = ("units", "preset", "scale", "bone_lengths", "offsets")
+    __slots__ = ("units", "preset", "scale", "bone_lengths", "offsets", "rig_id")
     class BoneLengthsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -55,12 +55,14 @@ class Skeleton(_message.Message):
     SCALE_FIELD_NUMBER: _ClassVar[int]
     BONE_LENGTHS_FIELD_NUMBER: _ClassVar[int]
     OFFSETS_FIELD_NUMBER: _ClassVar[int]
+    RIG_ID_FIELD_NUMBER: _ClassVar[int]
     units: str
     preset: str
     scale: float
     bone_lengths: _containers.ScalarMap[str, float]
     offsets: _containers.MessageMap[str, Vec3]
-    def __init__(self, units: _Optional[str] = ..., preset: _Optional[str] = ..., scale: _Optional[float] = ..., bone_lengths: _Optional[_Mapping[str, float]] = ..., offsets: _Optional[_Mapping[str, Vec3]] = ...) -> None: ...
+    rig_id: str
+    def __init__(self, units: _Optional[str] = ..., preset: _Optional[str] = ..., scale: _Optional[float] = ..., bone_lengths: _Optional[_Mapping[str, float]] = ..., offsets: _Optional[_Mapping[str, Vec3]] = ..., rig_id: _Optional[str] = ...) -> None: ...
 
 class GenerateRequest(_message.Message):
     __slots__ = ("text", "skeleton", "duration_s", "fps", "seed", "format")
@@ -155,3 +157,38 @@ class ListPresetsResponse(_message.Message):
     PRESETS_FIELD_NUMBER: _ClassVar[int]
     presets: _containers.RepeatedCompositeFieldContainer[Preset]
     def __init__(self, presets: _Optional[_Iterable[_Union[Preset, _Mapping]]] = ...) -> None: ...
+
+class RegisterRigRequest(_message.Message):
+    __slots__ = ("data", "format", "joint_map")
+    class JointMapEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: str
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[str] = ...) -> None: ...
+    DATA_FIELD_NUMBER: _ClassVar[int]
+    FORMAT_FIELD_NUMBER: _ClassVar[int]
+    JOINT_MAP_FIELD_NUMBER: _ClassVar[int]
+    data: bytes
+    format: str
+    joint_map: _containers.ScalarMap[str, str]
+    def __init__(self, data: _Optional[bytes] = ..., format: _Optional[str] = ..., joint_map: _Optional[_Mapping[str, str]] = ...) -> None: ...
+
+class RigRequest(_message.Message):
+    __slots__ = ("rig_id",)
+    RIG_ID_FIELD_NUMBER: _ClassVar[int]
+    rig_id: str
+    def __init__(self, rig_id: _Optional[str] = ...) -> None: ...
+
+class RigReport(_message.Message):
+    __slots__ = ("rig_id", "report_json")
+    RIG_ID_FIELD_NUMBER: _ClassVar[int]
+    REPORT_JSON_FIELD_NUMBER: _ClassVar[int]
+    rig_id: str
+    report_json: str
+    def __init__(self, rig_id: _Optional[str] = ..., report_json: _Optional[str] = ...) -> None: ...
+
+class DeleteRigResponse(_message.Message):
+    __slots__ = ()
+    def __init__(self) -> None: ...

@@ -49,6 +49,21 @@ class MotionServiceStub:
                 request_serializer=omniskel_dot_v1_dot_motion__pb2.ListPresetsRequest.SerializeToString,
                 response_deserializer=omniskel_dot_v1_dot_motion__pb2.ListPresetsResponse.FromString,
                 _registered_method=True)
+        self.RegisterRig = channel.unary_unary(
+                '/omniskel.v1.MotionService/RegisterRig',
+                request_serializer=omniskel_dot_v1_dot_motion__pb2.RegisterRigRequest.SerializeToString,
+                response_deserializer=omniskel_dot_v1_dot_motion__pb2.RigReport.FromString,
+                _registered_method=True)
+        self.GetRig = channel.unary_unary(
+                '/omniskel.v1.MotionService/GetRig',
+                request_serializer=omniskel_dot_v1_dot_motion__pb2.RigRequest.SerializeToString,
+                response_deserializer=omniskel_dot_v1_dot_motion__pb2.RigReport.FromString,
+                _registered_method=True)
+        self.DeleteRig = channel.unary_unary(
+                '/omniskel.v1.MotionService/DeleteRig',
+                request_serializer=omniskel_dot_v1_dot_motion__pb2.RigRequest.SerializeToString,
+                response_deserializer=omniskel_dot_v1_dot_motion__pb2.DeleteRigResponse.FromString,
+                _registered_method=True)
 
 
 class MotionServiceServicer:
@@ -75,6 +90,27 @@ class MotionServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def RegisterRig(self, request, context):
+        """Register your character's rig file (REST: POST /v1/rigs); the report says how its joints were understood.
+        INVALID_ARGUMENT with ErrorInfo reason invalid_rig_file or unmappable_rig; files up to 32 MiB.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def GetRig(self, request, context):
+        """A rig this key registered (NOT_FOUND, reason unknown_rig, for any other id).
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def DeleteRig(self, request, context):
+        """Missing associated documentation comment in .proto file."""
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_MotionServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -92,6 +128,21 @@ def add_MotionServiceServicer_to_server(servicer, server):
                     servicer.ListPresets,
                     request_deserializer=omniskel_dot_v1_dot_motion__pb2.ListPresetsRequest.FromString,
                     response_serializer=omniskel_dot_v1_dot_motion__pb2.ListPresetsResponse.SerializeToString,
+            ),
+            'RegisterRig': grpc.unary_unary_rpc_method_handler(
+                    servicer.RegisterRig,
+                    request_deserializer=omniskel_dot_v1_dot_motion__pb2.RegisterRigRequest.FromString,
+                    response_serializer=omniskel_dot_v1_dot_motion__pb2.RigReport.SerializeToString,
+            ),
+            'GetRig': grpc.unary_unary_rpc_method_handler(
+                    servicer.GetRig,
+                    request_deserializer=omniskel_dot_v1_dot_motion__pb2.RigRequest.FromString,
+                    response_serializer=omniskel_dot_v1_dot_motion__pb2.RigReport.SerializeToString,
+            ),
+            'DeleteRig': grpc.unary_unary_rpc_method_handler(
+                    servicer.DeleteRig,
+                    request_deserializer=omniskel_dot_v1_dot_motion__pb2.RigRequest.FromString,
+                    response_serializer=omniskel_dot_v1_dot_motion__pb2.DeleteRigResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -175,6 +226,87 @@ class MotionService:
             '/omniskel.v1.MotionService/ListPresets',
             omniskel_dot_v1_dot_motion__pb2.ListPresetsRequest.SerializeToString,
             omniskel_dot_v1_dot_motion__pb2.ListPresetsResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def RegisterRig(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/omniskel.v1.MotionService/RegisterRig',
+            omniskel_dot_v1_dot_motion__pb2.RegisterRigRequest.SerializeToString,
+            omniskel_dot_v1_dot_motion__pb2.RigReport.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def GetRig(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/omniskel.v1.MotionService/GetRig',
+            omniskel_dot_v1_dot_motion__pb2.RigRequest.SerializeToString,
+            omniskel_dot_v1_dot_motion__pb2.RigReport.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def DeleteRig(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/omniskel.v1.MotionService/DeleteRig',
+            omniskel_dot_v1_dot_motion__pb2.RigRequest.SerializeToString,
+            omniskel_dot_v1_dot_motion__pb2.DeleteRigResponse.FromString,
             options,
             channel_credentials,
             insecure,

@@ -10,8 +10,8 @@ claim is older than the visibility timeout: its replica died) to one worker; `ke
 stores the outcome and acknowledges the claim. Execution is at-least-once: generation is seeded, so a re-run
 gives the same file.
 
-Registered rigs (issue 22) will live next to the jobs: the SQLite table `rigs` and the Redis key prefix
-`omniskel:rig:` are reserved for them.
+Registered rigs (issue 22) live next to the jobs, in their own module (rigs.py): the SQLite table `rigs` and the
+Redis key prefix `omniskel:rig:`.
 """
 
 from __future__ import annotations

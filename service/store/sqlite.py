@@ -32,8 +32,7 @@ CREATE TABLE IF NOT EXISTS jobs (
 );
 CREATE INDEX IF NOT EXISTS jobs_queue ON jobs (state, created_at);
 CREATE INDEX IF NOT EXISTS jobs_finished ON jobs (finished_at) WHERE result IS NOT NULL;
--- registered rigs (issue 22)
-CREATE TABLE IF NOT EXISTS rigs (id TEXT PRIMARY KEY, owner TEXT NOT NULL, body TEXT NOT NULL, created_at REAL NOT NULL);
+-- registered rigs (issue 22): the table `rigs`, made by store/rigs.py
 """
 RECORD_COLUMNS = (
     "id, owner, request, created_at, state, stage, finished_at, expired_at, cancel_requested, meta, error, attempts"
