@@ -244,3 +244,33 @@ def test_cors_exposes_every_header_a_file_response_sets(start_server, tiny_pipel
         name.lower() for name in FILE_HEADERS
     }
     assert set_by_us <= exposed and "x-omniskel-fps" in exposed
+
+
+# A skeleton naming a registered rig: well-formed but not registered, then malformed ids (the id's pattern).
+RIG_ID_CASES = [
+    ("rig_" + "0" * 32, "unknown_rig"),
+    ("rig_" + "0" * 31, "invalid_request"),
+    ("rig_X", "invalid_request"),
+]
+
+
+@pytest.mark.parametrize(("rig_id", "code"), RIG_ID_CASES)
+def test_a_skeletons_rig_id_is_refused_alike_on_rest_and_grpc(server, rig_id, code):
+    from google.rpc.error_details_pb2 import ErrorInfo
+    from grpc_status import rpc_status
+
+    from omniskel.model.skeleton import SkeletonSpec
+
+    assert set(pb.Skeleton.DESCRIPTOR.fields_by_name) == set(SkeletonSpec.model_fields)  # rig_id included
+    with server.client() as client:
+        rest = client.post("/v1/generate", json={**BASE, "format": "bvh", "skeleton": {"rig_id": rig_id}})
+    request = pb.GenerateRequest(**BASE, format=pb.FORMAT_BVH, skeleton=pb.Skeleton(rig_id=rig_id))
+    with pytest.raises(grpc.RpcError) as refused:
+        motion_pb2_grpc.MotionServiceStub(grpc.insecure_channel(server.grpc_target)).Generate(request, timeout=60)
+    (packed,) = [d for d in rpc_status.from_call(refused.value).details if d.Is(ErrorInfo.DESCRIPTOR)]
+    info = ErrorInfo()
+    packed.Unpack(info)
+    error = rest.json()["error"]
+    assert (rest.status_code, error["code"]) == ((404, code) if code == "unknown_rig" else (422, code))
+    assert error["details"][0]["loc"] == ["skeleton", "rig_id"]
+    assert info.reason == code and refused.value.details() == error["message"]
