@@ -10,6 +10,7 @@ import warnings
 
 import grpc
 import pytest
+import redis
 from google.rpc.error_details_pb2 import ErrorInfo
 from grpc_status import rpc_status
 
@@ -127,12 +128,17 @@ def test_unreadable_unmappable_untyped_and_too_large_files(server):
     assert too_large.status_code == 413 and generate_large.status_code == 413
 
 
-def test_a_rig_survives_a_restart(start_server, tiny_pipeline, tmp_path, mixamo):
+@pytest.mark.parametrize("store", ["sqlite", "redis"])
+def test_a_rig_survives_a_restart(start_server, tiny_pipeline, tmp_path, mixamo, store, request):
     knobs = {"pipeline": tiny_pipeline, "warmup": False, "api_keys": KEYS, "data_dir": tmp_path / "data"}
+    if store == "redis":
+        knobs["store"] = request.getfixturevalue("redis_url")
     first = start_server(**knobs)
     with first.client() as c:
         report = register(c, mixamo, {**A, **GLTF}).json()
     assert first.stop() == 0
+    if store == "redis":  # kept where the jobs are, under the reserved prefix
+        assert len(redis.Redis.from_url(knobs["store"]).keys("omniskel:rig:*")) == 1
     with start_server(**knobs).client() as c:
         assert c.get(f"/v1/rigs/{report['rig_id']}", headers=A).json() == report
         r = c.post("/v1/generate", json={**BODY, "skeleton": {"rig_id": report["rig_id"]}, "format": "bvh"}, headers=A)
