@@ -132,7 +132,11 @@ class Runtime:
                 "length_buckets_s": s.length_buckets_s,
                 "max_queue": s.max_queue,
             },
-            "limits": {"max_body_bytes": s.max_body_bytes, "default_deadline_s": s.default_deadline_s},
+            "limits": {
+                "max_body_bytes": s.max_body_bytes,
+                "max_rig_bytes": s.max_rig_bytes,
+                "default_deadline_s": s.default_deadline_s,
+            },
             "restoration": s.restoration,  # None: the bundle's (bundle.json "restoration")
             "auth": s.auth_enabled,
             "engine": self.engine.snapshot(),
