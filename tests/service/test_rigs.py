@@ -19,7 +19,7 @@ from omniskel.service.grpc_gen import motion_pb2 as pb
 from omniskel.service.grpc_gen import motion_pb2_grpc
 from tests.test_export_formats import run_validator
 from tests.test_rig import MIXAMO, Gltf, exported
-from tests.test_rig_motion import bvh_z_up_centimetres, mixamo_a_pose, rebound
+from tests.test_rig_motion import bvh_z_up_centimetres, mixamo_a_pose, rebound, usd_z_up_centimetres_with_rolls
 
 pytestmark = pytest.mark.timeout(120)
 KEYS = ["key-a", "key-b"]
@@ -190,3 +190,25 @@ def test_grpc_register_get_generate_delete(server, mixamo, tmp_path):
         "no format": (grpc.StatusCode.INVALID_ARGUMENT, "invalid_request"),
     }
     assert gone.value.code() == grpc.StatusCode.NOT_FOUND
+
+
+def test_a_usd_rig_gets_its_own_stage_back_and_no_glb(server, tmp_path):
+    from pxr import Usd, UsdSkel
+
+    data = usd_z_up_centimetres_with_rolls()
+    with server.client() as c:
+        report = register(c, data, {**A, "content-type": "application/octet-stream"}, format="usda").json()
+        on_rig = {**BODY, "skeleton": {"rig_id": report["rig_id"]}}
+        usda = c.post("/v1/generate", json={**on_rig, "format": "usda"}, headers=A)
+        glb = c.post("/v1/generate", json={**on_rig, "format": "glb"}, headers=A)
+    assert (report["format"], report["up_axis"], report["units"]) == ("usda", "Z", "cm")
+    assert usda.status_code == 200, usda.text
+    (tmp_path / "walk.usda").write_bytes(usda.content)
+    stage = Usd.Stage.Open(str(tmp_path / "walk.usda"))
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/Character/Skeleton"))
+    (tmp_path / "rig.usda").write_bytes(data)
+    source = Usd.Stage.Open(str(tmp_path / "rig.usda"))  # the rig as sent, for its joint names
+    expected = UsdSkel.Skeleton(source.GetPrimAtPath("/Character/Skeleton")).GetJointNamesAttr().Get()
+    assert list(skel.GetJointNamesAttr().Get()) == list(expected)
+    assert stage.GetEndTimeCode() == int(usda.headers["x-omniskel-frames"]) - 1
+    assert glb.status_code == 422 and "usda" in glb.json()["error"]["message"]  # a glb needs a glTF rig file
