@@ -33,7 +33,7 @@ from .page import add_page
 from .request_to_file import GenerateBody, generate_file, negotiate_format
 from .rigs import MEDIA_FORMATS, parse_joint_map, rig_format
 from .runtime import Runtime, request_id
-from .settings import PROBE_PATHS
+from .settings import PROBE_PATHS, Settings
 
 log = logging.getLogger("omniskel.rest")
 
@@ -51,7 +51,7 @@ FILE_HEADERS: dict[str, Callable[[MotionFile], str]] = {
 }
 
 
-def body_limit(settings: Any, scope: Scope) -> int:
+def body_limit(settings: Settings, scope: Scope) -> int:
     """The body size a request may send: a rig file up to max_rig_bytes, anything else max_body_bytes."""
     is_rig_file = scope["method"] == "POST" and scope["path"].rstrip("/") == RIGS_PATH
     return settings.max_rig_bytes if is_rig_file else settings.max_body_bytes
@@ -400,8 +400,8 @@ def create_app(runtime: Runtime) -> FastAPI:
     )
     async def register_rig(
         request: Request,
-        format: str | None = Query(None, description="Rig format (bvh, gltf, glb, usda, usdc, usdz); needed for "
-                                   "application/octet-stream, else from the content type."),
+        format: str | None = Query(None, description="Rig format (bvh, gltf, glb, usda, usdc, usdz); wins over the "
+                                   "content type, needed with application/octet-stream."),
         joint_map: str | None = Query(None, description='JSON {canonical_joint: your_joint} overriding the '
                                       'automatic mapping, e.g. {"spine3": "Chest"}.'),
         authorization: str | None = Header(None, include_in_schema=False),

@@ -172,6 +172,7 @@ def test_grpc_register_get_generate_delete(server, mixamo, tmp_path):
             ("truncated", stub.RegisterRig, pb.RegisterRigRequest(data=mixamo[:1000], format="gltf")),
             ("quadruped", stub.RegisterRig, pb.RegisterRigRequest(data=quadruped(), format="gltf")),
             ("no format", stub.RegisterRig, pb.RegisterRigRequest(data=mixamo, format="fbx")),
+            ("generate over 64 KiB", stub.Generate, pb.GenerateRequest(text="x" * (64 * 1024))),  # rigs may be larger
         ):
             with pytest.raises(grpc.RpcError) as info:
                 call(message, metadata=key_b, timeout=60)
@@ -188,6 +189,7 @@ def test_grpc_register_get_generate_delete(server, mixamo, tmp_path):
         "truncated": (grpc.StatusCode.INVALID_ARGUMENT, "invalid_rig_file"),
         "quadruped": (grpc.StatusCode.INVALID_ARGUMENT, "unmappable_rig"),
         "no format": (grpc.StatusCode.INVALID_ARGUMENT, "invalid_request"),
+        "generate over 64 KiB": (grpc.StatusCode.RESOURCE_EXHAUSTED, "payload_too_large"),
     }
     assert gone.value.code() == grpc.StatusCode.NOT_FOUND
 
