@@ -305,8 +305,14 @@ def test_json_schema_is_valid_and_documents_the_bones():
     assert props["bone_lengths"]["propertyNames"]["enum"] == list(BONE_NAMES)
     assert props["offsets"]["propertyNames"]["enum"] == list(BONE_NAMES)
     assert all(bone in schema["description"] for bone in BONE_NAMES)
-    assert set(props) == {"units", "preset", "scale", "bone_lengths", "offsets"}
+    assert set(props) == {"units", "preset", "scale", "bone_lengths", "offsets", "rig_id"}
     assert all(props[name].get("description") for name in props)
+
+
+def test_a_rig_id_is_only_resolved_by_the_service():
+    with pytest.raises(SkeletonError) as err:  # the CLI and the dataset have no registered rigs
+        resolve_skeleton({"rig_id": "rig_" + "0" * 32})
+    assert err.value.details[0]["loc"] == ["skeleton", "rig_id"] and "POST /v1/rigs" in err.value.details[0]["msg"]
 
 
 @pytest.mark.parametrize(
