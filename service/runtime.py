@@ -19,6 +19,7 @@ from .engine import Engine
 from .errors import ServiceError
 from .jobs import JobService
 from .metrics import Metrics
+from .rigs import RigService
 from .settings import Settings
 
 _REQUEST_ID = re.compile(r"^[A-Za-z0-9._:-]{1,64}$")
@@ -50,6 +51,7 @@ class Runtime:
     metrics: Metrics
     engine: Engine
     jobs: JobService
+    rigs: RigService
     keys: KeyRing
     bundle_path: Path | None = None
     inflight: Counter[str] = field(default_factory=Counter)  # generations in flight per owner (key digest)
@@ -61,6 +63,7 @@ class Runtime:
             metrics=metrics,
             engine=engine,
             jobs=JobService(settings, engine, metrics),
+            rigs=RigService(settings),
             keys=KeyRing(settings),
             bundle_path=bundle_path,
         )
@@ -129,7 +132,11 @@ class Runtime:
                 "length_buckets_s": s.length_buckets_s,
                 "max_queue": s.max_queue,
             },
-            "limits": {"max_body_bytes": s.max_body_bytes, "default_deadline_s": s.default_deadline_s},
+            "limits": {
+                "max_body_bytes": s.max_body_bytes,
+                "max_rig_bytes": s.max_rig_bytes,
+                "default_deadline_s": s.default_deadline_s,
+            },
             "restoration": s.restoration,  # None: the bundle's (bundle.json "restoration")
             "auth": s.auth_enabled,
             "engine": self.engine.snapshot(),
