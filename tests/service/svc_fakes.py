@@ -103,3 +103,13 @@ class FaultyPipeline(SlowPipeline):
         if any("oom" in r.text for r in requests):
             raise MemoryError("fake out of memory")
         return super().generate(requests, on_stage, should_cancel)
+
+
+def wait_until(predicate: Callable[[], bool], timeout: float = 10.0) -> None:
+    """Poll `predicate` until it holds; fail the test after `timeout` seconds."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.02)
+    raise AssertionError("condition not reached")

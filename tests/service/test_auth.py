@@ -5,12 +5,11 @@ a server without keys listens on loopback only."""
 from __future__ import annotations
 
 import threading
-import time
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 from fastapi.routing import APIRoute
-from svc_fakes import SlowPipeline
+from svc_fakes import SlowPipeline, wait_until
 
 from omniskel.service.page import PAGE_PATHS
 from omniskel.service.rest import create_app
@@ -18,15 +17,6 @@ from omniskel.service.settings import PROBE_PATHS
 
 BODY = {"text": "a person walks", "duration_s": 2.0, "seed": 2, "format": "json"}
 A, B = {"Authorization": "Bearer key-a"}, {"Authorization": "Bearer key-b"}
-
-
-def wait_until(predicate, timeout: float = 10.0) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.02)
-    raise AssertionError("condition not reached")
 
 
 def test_every_protected_route_refuses_missing_and_wrong_keys(start_server, tiny_pipeline):

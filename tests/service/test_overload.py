@@ -16,7 +16,7 @@ import grpc
 import httpx
 import pytest
 from grpc_health.v1 import health_pb2, health_pb2_grpc
-from svc_fakes import FaultyPipeline, SlowPipeline
+from svc_fakes import FaultyPipeline, SlowPipeline, wait_until
 
 from omniskel.service.grpc_gen import motion_pb2 as pb
 from omniskel.service.grpc_gen import motion_pb2_grpc
@@ -27,15 +27,6 @@ NOT_SERVING = health_pb2.HealthCheckResponse.NOT_SERVING
 
 def body(text: str, **kw) -> dict:
     return {"text": text, "duration_s": 1.0, "seed": 5, "format": "bvh", **kw}
-
-
-def wait_until(predicate, timeout: float = 10.0) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return
-        time.sleep(0.02)
-    raise AssertionError("condition not reached")
 
 
 def engine_state(server) -> dict:
