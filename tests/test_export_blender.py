@@ -15,10 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from omniskel.model.export import registry
+from omniskel.model.export import MotionClip, registry
+from omniskel.model.export.rig import build_rig
+from omniskel.model.rig import inspect_rig
+from omniskel.model.rig.animate import animate_rig
+from omniskel.model.rig.write import write_on_rig
 
 from .conftest import ROOT
 from .export_cases import rig_case
+from .test_rig_motion import BVH_RIG, RIGS, bvh_z_up_centimetres, moving, rebound, usd_z_up_centimetres_with_rolls
 
 pytestmark = pytest.mark.slow
 
@@ -33,6 +38,19 @@ def bpy_python() -> Path:
     return BPY_PYTHON
 
 
+def blender_import(
+    bpy_python: Path, fps: int, paths: list[str], bvh_scale: float = 0.01, action: str | None = None
+) -> list[dict]:
+    """What Blender shows for each file (tests/blender/blender_import.py's RESULT lines), in the order given."""
+    script = ROOT / "tests" / "blender" / "blender_import.py"
+    picked = ["--action", action] if action else []
+    command = [str(bpy_python), str(script), "--bvh-scale", str(bvh_scale), *picked, str(fps), *paths]
+    out = subprocess.run(command, capture_output=True, text=True, timeout=600, check=True)
+    results = [json.loads(line[len("RESULT ") :]) for line in out.stdout.splitlines() if line.startswith("RESULT ")]
+    assert len(results) == len(paths), out.stderr[-2000:]
+    return results
+
+
 @pytest.mark.parametrize(("name", "fps"), [("child", 24), ("tall_adult", 60), ("stocky_a_pose", 30)])
 def test_blender_imports_every_format(bpy_python, name, fps, tmp_path):
     _, rig, _ = rig_case(name, fps)
@@ -43,12 +61,7 @@ def test_blender_imports_every_format(bpy_python, name, fps, tmp_path):
         path = tmp_path / f"motion.{fmt}"
         path.write_bytes(registry.write_rig(rig, fmt))
         paths.append(str(path))
-    script = ROOT / "tests" / "blender" / "blender_import.py"
-    out = subprocess.run(
-        [str(bpy_python), str(script), str(fps), *paths], capture_output=True, text=True, timeout=600, check=True
-    )
-    results = [json.loads(line[len("RESULT ") :]) for line in out.stdout.splitlines() if line.startswith("RESULT ")]
-    assert len(results) == len(FORMATS), out.stderr[-2000:]
+    results = blender_import(bpy_python, fps, paths)
     for fmt, result in zip(FORMATS, results):
         assert result["armatures"] == 1, fmt
         assert sorted(result["bones"]) == sorted(doc["joints"]), fmt
@@ -62,3 +75,75 @@ def test_blender_imports_every_format(bpy_python, name, fps, tmp_path):
             got = np.array([[heads[n][0], heads[n][2], -heads[n][1]] for n in doc["joints"]])  # Z-up → Y-up
             worst = max(worst, float(np.abs(got - expected[k]).max()))
         assert worst < 1e-4, (fmt, worst)
+
+
+Z_UP_FROM_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # (x, y, z) → (x, −z, y), as Blender
+RIG_CASES = {  # rig → the formats written on it and opened in Blender
+    "mixamo A-pose, fingers, twist": ("bvh", "glb"),
+    "ue5 five spine": ("glb",),
+    "z-up centimetres": ("bvh", "glb"),
+    "cc root above the pelvis": ("glb",),
+    BVH_RIG: ("bvh",),
+    "usd z-up centimetres": ("usda", "usdc"),
+}
+
+
+def _rig_file(name: str) -> tuple[bytes, str]:
+    if name == BVH_RIG:
+        return bvh_z_up_centimetres(), "bvh"
+    if name == "usd z-up centimetres":
+        return usd_z_up_centimetres_with_rolls(), "usda"
+    return rebound(RIGS[name]()), "gltf"
+
+
+def in_blender(motion, fmt: str) -> np.ndarray:
+    """(F, J, 3) the written joints' world positions where Blender puts them (Z up, metres). glTF: the scene is Y-up
+    metres; BVH: the file's own frame (below the glTF armature node) turned Z up, scaled by its metres per unit;
+    USD: the stage's axes kept (Z up here), scaled to metres."""
+    rig = motion.rig
+    if fmt == "glb":
+        return motion.positions @ Z_UP_FROM_Y_UP.T
+    if fmt == "bvh":
+        below = np.linalg.inv(rig.root_parent)
+        local = motion.positions @ below[:3, :3].T + below[:3, 3]
+        return local @ Z_UP_FROM_Y_UP.T * rig.metres_per_unit
+    assert rig.up_axis == "Z"
+    return motion.positions * rig.metres_per_unit
+
+
+@pytest.mark.parametrize("name", list(RIG_CASES))
+def test_blender_opens_every_file_written_on_a_users_rig(bpy_python, name, tmp_path):
+    data, kind = _rig_file(name)
+    report = inspect_rig(data, kind)
+    rig = report.rig
+    clip = MotionClip(positions=moving(report.skeleton), skeleton=report.skeleton)
+    motion = animate_rig(report, build_rig(clip, 20))
+    paths = []
+    for fmt in RIG_CASES[name]:
+        paths.append(str(tmp_path / f"motion.{fmt}"))
+        Path(paths[-1]).write_bytes(write_on_rig(motion, data, fmt))
+    results = blender_import(bpy_python, 20, paths, bvh_scale=rig.metres_per_unit, action="omniskel")
+    mapped = [report.mapping.joints[c] for c in ("pelvis", "left_wrist", "right_ankle", "head")]
+    mapped = [rig.names.index(j) for j in mapped if isinstance(j, str)]
+    for fmt, result in zip(RIG_CASES[name], results, strict=True):
+        assert result["armatures"] == 1, fmt
+        assert sorted(result["bones"]) == sorted(rig.names), (fmt, len(result["bones"]), len(rig.names))
+        start, end = result["frame_range"]
+        assert end - start + 1 == motion.frames, fmt
+        if fmt == "glb":  # the rig's own animations come along; the written one must be there to pick
+            assert result["action"] == "omniskel", result["actions"]
+        if fmt != "bvh":  # the glTF and USD rigs here carry the exporter's bone mesh: deformed by the armature,
+            # with vertex groups of its bones (USD's importer makes groups only for the joints that carry weights)
+            skinned = [m for m in result["meshes"].values() if m["armatures"] == [result["armature"]]]
+            assert len(skinned) == 1 and skinned[0]["vertex_groups"], result["meshes"]
+            assert set(skinned[0]["vertex_groups"]) <= set(rig.names), result["meshes"]
+        expected = in_blender(motion, fmt)
+        worst = 0.0
+        for k in (0, motion.frames // 2, motion.frames - 1):
+            heads = result["positions"][str(start + k)]
+            got = np.array([heads[rig.names[j]] for j in mapped])
+            worst = max(worst, float(np.linalg.norm(got - expected[k, mapped], axis=-1).max()))
+        print(
+            f"{name} {fmt}: {len(result['bones'])} bones, meshes {list(result['meshes'])}, {motion.frames} frames, worst {worst * 1000:.4f} mm"
+        )
+        assert worst < 1e-3, (fmt, worst)

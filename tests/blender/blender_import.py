@@ -1,24 +1,27 @@
 """Import motion files into Blender (bpy module) and print what a user would see, as JSON lines.
 
 Run with the bpy venv's python (tests/blender/setup_venv.sh), not .venv:
-    build/venv-bpy/bin/python tests/blender/blender_import.py FPS FILE...
-Each file is imported into an empty scene with the options a studio user sets (BVH in cm: global_scale
-0.01, scene fps from the file; glTF: scene fps set before import, as glTF stores seconds only). For every
-key frame it records the world position of each pose bone's head (Blender Z-up, metres).
+    build/venv-bpy/bin/python tests/blender/blender_import.py [--bvh-scale S] FPS FILE...
+Each file is imported into an empty scene with the options a studio user sets (BVH: global_scale 0.01 for
+centimetres unless --bvh-scale gives the file's metres per unit, scene fps from the file; glTF: scene fps set
+before import, as glTF stores seconds only). For every key frame it records the world position of each pose bone's head (Blender Z-up, metres), and for each mesh
+the armatures its Armature modifiers deform it with and its vertex groups (a skinned mesh has both).
 """
 
+import argparse
 import json
-import sys
 
 import bpy
 
 
-def import_file(path: str, fps: int) -> None:
+def import_file(path: str, fps: int, bvh_scale: float) -> None:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     scene.render.fps = fps
     if path.endswith(".bvh"):
-        bpy.ops.import_anim.bvh(filepath=path, global_scale=0.01, update_scene_fps=True, update_scene_duration=True)
+        bpy.ops.import_anim.bvh(
+            filepath=path, global_scale=bvh_scale, update_scene_fps=True, update_scene_duration=True
+        )
     elif path.endswith((".glb", ".gltf")):
         bpy.ops.import_scene.gltf(filepath=path)
     elif path.endswith((".usdc", ".usda")):
@@ -27,11 +30,20 @@ def import_file(path: str, fps: int) -> None:
         raise SystemExit(f"unknown file type: {path}")
 
 
-def report(path: str, fps: int) -> dict:
-    import_file(path, fps)
+def play(arm: bpy.types.Object, name: str) -> None:
+    """Make action `name` the one the armature plays, its other animations (NLA tracks) muted, as a user picks it."""
+    arm.animation_data.action = bpy.data.actions[name]
+    for track in arm.animation_data.nla_tracks:
+        track.mute = True
+
+
+def report(path: str, fps: int, bvh_scale: float, action_name: str | None) -> dict:
+    import_file(path, fps, bvh_scale)
     scene = bpy.context.scene
     armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
     arm = armatures[0]
+    if action_name and action_name in bpy.data.actions:
+        play(arm, action_name)
     action = arm.animation_data.action
     start, end = (round(f) for f in action.frame_range)
     frames = {}
@@ -45,10 +57,26 @@ def report(path: str, fps: int) -> dict:
         "scene_fps": scene.render.fps,
         "frame_range": [start, end],
         "positions": frames,
+        "meshes": {
+            o.name: {
+                "armatures": [m.object.name for m in o.modifiers if m.type == "ARMATURE" and m.object],
+                "vertex_groups": [g.name for g in o.vertex_groups],
+            }
+            for o in bpy.data.objects
+            if o.type == "MESH"
+        },
+        "armature": arm.name,
+        "action": action.name,
+        "actions": [a.name for a in bpy.data.actions],
     }
 
 
 if __name__ == "__main__":
-    fps = int(sys.argv[1])
-    for path in sys.argv[2:]:
-        print("RESULT " + json.dumps(report(path, fps)), flush=True)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bvh-scale", type=float, default=0.01, help="BVH import global_scale: metres per file unit")
+    parser.add_argument("--action", help="the action to play where the file has several (glTF: one per animation)")
+    parser.add_argument("fps", type=int, help="scene frames per second, set before each import")
+    parser.add_argument("files", nargs="+", help="motion files (.bvh, .glb, .gltf, .usdc, .usda)")
+    args = parser.parse_args()
+    for path in args.files:
+        print("RESULT " + json.dumps(report(path, args.fps, args.bvh_scale, args.action)), flush=True)
