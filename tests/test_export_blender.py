@@ -1,5 +1,6 @@
 """Blender 5 (PyPI `bpy`, its own venv) imports every binary/text format with the right bones, frame range
-and joint positions. Slow: the first run creates the venv (tests/blender/setup_venv.sh, ~370 MB).
+and joint positions, on the canonical rig and on users' rigs (tests/test_rig_motion.py's). Slow: the first run
+creates the venv (tests/blender/setup_venv.sh, ~370 MB).
 
     make test-slow                                   # or:
     bash tests/blender/setup_venv.sh && .venv/bin/python -m pytest -q -m slow tests/test_export_blender.py
@@ -123,8 +124,6 @@ def test_blender_opens_every_file_written_on_a_users_rig(bpy_python, name, tmp_p
         paths.append(str(tmp_path / f"motion.{fmt}"))
         Path(paths[-1]).write_bytes(write_on_rig(motion, data, fmt))
     results = blender_import(bpy_python, 20, paths, bvh_scale=rig.metres_per_unit, action="omniskel")
-    mapped = [report.mapping.joints[c] for c in ("pelvis", "left_wrist", "right_ankle", "head")]
-    mapped = [rig.names.index(j) for j in mapped if isinstance(j, str)]
     for fmt, result in zip(RIG_CASES[name], results, strict=True):
         assert result["armatures"] == 1, fmt
         assert sorted(result["bones"]) == sorted(rig.names), (fmt, len(result["bones"]), len(rig.names))
@@ -139,10 +138,10 @@ def test_blender_opens_every_file_written_on_a_users_rig(bpy_python, name, tmp_p
             assert set(skinned[0]["vertex_groups"]) <= set(rig.names), result["meshes"]
         expected = in_blender(motion, fmt)
         worst = 0.0
-        for k in (0, motion.frames // 2, motion.frames - 1):
+        for k in range(motion.frames):  # every joint, mapped or held, at every frame
             heads = result["positions"][str(start + k)]
-            got = np.array([heads[rig.names[j]] for j in mapped])
-            worst = max(worst, float(np.linalg.norm(got - expected[k, mapped], axis=-1).max()))
+            got = np.array([heads[n] for n in rig.names])
+            worst = max(worst, float(np.linalg.norm(got - expected[k], axis=-1).max()))
         print(
             f"{name} {fmt}: {len(result['bones'])} bones, meshes {list(result['meshes'])}, {motion.frames} frames, worst {worst * 1000:.4f} mm"
         )
