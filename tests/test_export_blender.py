@@ -39,13 +39,10 @@ def bpy_python() -> Path:
     return BPY_PYTHON
 
 
-def blender_import(
-    bpy_python: Path, fps: int, paths: list[str], bvh_scale: float = 0.01, action: str | None = None
-) -> list[dict]:
+def blender_import(bpy_python: Path, fps: int, paths: list[str], bvh_scale: float = 0.01) -> list[dict]:
     """What Blender shows for each file (tests/blender/blender_import.py's RESULT lines), in the order given."""
     script = ROOT / "tests" / "blender" / "blender_import.py"
-    picked = ["--action", action] if action else []
-    command = [str(bpy_python), str(script), "--bvh-scale", str(bvh_scale), *picked, str(fps), *paths]
+    command = [str(bpy_python), str(script), "--bvh-scale", str(bvh_scale), str(fps), *paths]
     out = subprocess.run(command, capture_output=True, text=True, timeout=600, check=True)
     results = [json.loads(line[len("RESULT ") :]) for line in out.stdout.splitlines() if line.startswith("RESULT ")]
     assert len(results) == len(paths), out.stderr[-2000:]
@@ -128,13 +125,13 @@ def test_blender_opens_every_file_written_on_a_users_rig(bpy_python, name, tmp_p
     for fmt in RIG_CASES[name]:
         paths.append(str(tmp_path / f"motion.{fmt}"))
         Path(paths[-1]).write_bytes(write_on_rig(motion, data, fmt))
-    results = blender_import(bpy_python, 20, paths, bvh_scale=bvh_metres_per_unit(rig), action="omniskel")
+    results = blender_import(bpy_python, 20, paths, bvh_scale=bvh_metres_per_unit(rig))
     for fmt, result in zip(RIG_CASES[name], results, strict=True):
         assert result["armatures"] == 1, fmt
         assert sorted(result["bones"]) == sorted(rig.names), (fmt, len(result["bones"]), len(rig.names))
         start, end = result["frame_range"]
         assert end - start + 1 == motion.frames, fmt
-        if fmt == "glb":  # the rig's own animations come along; the written one must be there to pick
+        if fmt == "glb":  # the rig's own animations come along; the written one plays on open
             assert result["action"] == "omniskel", result["actions"]
         if fmt != "bvh":  # the glTF and USD rigs here carry the exporter's bone mesh: deformed by the armature,
             # with vertex groups of its bones (USD's importer makes groups only for the joints that carry weights)

@@ -431,7 +431,7 @@ def test_generate_on_a_rig_uses_its_measured_skeleton(tmp_path):
     assert out.returncode == 0, out.stderr
     doc = json.loads(glb.read_bytes()[20 : 20 + struct.unpack_from("<I", glb.read_bytes(), 12)[0]])
     assert [n["name"] for n in doc["nodes"]] == [n["name"] for n in json.loads(rig.read_bytes())["nodes"]]
-    assert doc["animations"][-1]["name"] == "omniskel"
+    assert doc["animations"][0]["name"] == "omniskel"
     usd = subprocess.run([str(BIN), "generate", "--text", "x", "--rig", str(rig), "--bundle", str(bundle),
                           "--out", str(tmp_path / "x.usda")], capture_output=True, text=True, timeout=300)  # fmt: skip
     assert usd.returncode == 2 and "needs a usda / usdc / usdz rig" in usd.stderr and "Traceback" not in usd.stderr

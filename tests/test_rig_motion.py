@@ -319,8 +319,8 @@ def test_gltf_and_glb_are_the_users_file_with_one_animation_more(name, tmp_path)
         doc, blob = _gltf_file(data)
         assert [n["name"] for n in doc["nodes"]] == [n["name"] for n in source["nodes"]]
         assert doc["skins"][0]["joints"] == source["skins"][0]["joints"] and doc["meshes"] == source["meshes"]
-        assert doc["animations"][:-1] == source["animations"] and doc["animations"][-1]["name"] == "omniskel"
-        world = gltf_node_world(doc, blob, -1)[..., :3, 3][:, list(rig.nodes)]  # (F, J, 3) the skin's joints
+        assert doc["animations"][1:] == source["animations"] and doc["animations"][0]["name"] == "omniskel"
+        world = gltf_node_world(doc, blob, 0)[..., :3, 3][:, list(rig.nodes)]  # (F, J, 3) the skin's joints
         error_mm = np.linalg.norm(on_canonical_frame(report, world) - clip.positions, axis=-1) * 1000
         assert error_mm.max() <= FIT_MM, error_mm.max()
         assert_lengths_kept(report, world)
@@ -396,10 +396,10 @@ def test_usd_is_the_users_stage_with_one_skel_animation_more(fmt, tmp_path):
 def test_glb_at_30_fps_keys_every_output_frame_of_the_resampled_rig():
     report, clip, motion, data = _written("ue5 five spine", "glb", fps=30)
     doc, blob = _gltf_file(data)
-    animation = doc["animations"][-1]
+    animation = doc["animations"][0]
     times = _accessor(doc, blob, animation["samplers"][0]["input"])[:, 0]
     assert motion.frames == round(len(clip.positions) / 20 * 30) and animation["extras"]["fps"] == 30
     np.testing.assert_allclose(times, np.arange(motion.frames) / 30, atol=1e-6)
-    world = gltf_node_world(doc, blob, -1)[..., :3, 3][:, list(report.rig.nodes)]
+    world = gltf_node_world(doc, blob, 0)[..., :3, 3][:, list(report.rig.nodes)]
     assert np.abs(world - motion.positions).max() < 1e-5  # the file is the solve, at every output frame
     assert_lengths_kept(report, world)

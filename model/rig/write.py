@@ -170,7 +170,8 @@ def write_rig_gltf(motion: RigMotion, data: bytes, fmt: str) -> bytes:
                         scale=rig.scales[j].tolist())  # fmt: skip
     extras = {"fps": motion.fps, "frames": motion.frames, "seed": motion.seed, "model": motion.model,
               "fit_error_mm": {"max": motion.fit_error_mm[0], "mean": motion.fit_error_mm[1]}}  # fmt: skip
-    doc.setdefault("animations", []).append({
+    # First in the list: viewers and importers (Blender's glTF importer among them) play animation 0 on open.
+    doc.setdefault("animations", []).insert(0, {
         "name": ANIMATION_NAME,
         "samplers": [{"input": times, "interpolation": "LINEAR", "output": out} for _, _, out in targets],
         "channels": [{"sampler": s, "target": {"node": rig.nodes[j], "path": path}}

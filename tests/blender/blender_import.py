@@ -30,20 +30,11 @@ def import_file(path: str, fps: int, bvh_scale: float) -> None:
         raise SystemExit(f"unknown file type: {path}")
 
 
-def play(arm: bpy.types.Object, name: str) -> None:
-    """Make action `name` the one the armature plays, its other animations (NLA tracks) muted, as a user picks it."""
-    arm.animation_data.action = bpy.data.actions[name]
-    for track in arm.animation_data.nla_tracks:
-        track.mute = True
-
-
-def report(path: str, fps: int, bvh_scale: float, action_name: str | None) -> dict:
+def report(path: str, fps: int, bvh_scale: float) -> dict:
     import_file(path, fps, bvh_scale)
     scene = bpy.context.scene
     armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
     arm = armatures[0]
-    if action_name and action_name in bpy.data.actions:
-        play(arm, action_name)
     action = arm.animation_data.action
     start, end = (round(f) for f in action.frame_range)
     frames = {}
@@ -74,9 +65,8 @@ def report(path: str, fps: int, bvh_scale: float, action_name: str | None) -> di
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bvh-scale", type=float, default=0.01, help="BVH import global_scale: metres per file unit")
-    parser.add_argument("--action", help="the action to play where the file has several (glTF: one per animation)")
     parser.add_argument("fps", type=int, help="scene frames per second, set before each import")
     parser.add_argument("files", nargs="+", help="motion files (.bvh, .glb, .gltf, .usdc, .usda)")
     args = parser.parse_args()
     for path in args.files:
-        print("RESULT " + json.dumps(report(path, args.fps, args.bvh_scale, args.action)), flush=True)
+        print("RESULT " + json.dumps(report(path, args.fps, args.bvh_scale)), flush=True)

@@ -91,7 +91,7 @@ def test_generate_bvh_and_glb_on_the_users_joints(server, mixamo, tmp_path):
     length = struct.unpack_from("<I", glb.content, 12)[0]
     doc = json.loads(glb.content[20 : 20 + length])
     assert [n["name"] for n in doc["nodes"]] == [n["name"] for n in source["nodes"]]
-    assert doc["meshes"] == source["meshes"] and doc["animations"][-1]["name"] == "omniskel"
+    assert doc["meshes"] == source["meshes"] and doc["animations"][0]["name"] == "omniskel"
     assert refused.status_code == 422 and refused.json()["error"]["details"][0]["loc"] == ["format"]
     assert "usda" in refused.json()["error"]["message"]
     assert mixed.status_code == 422 and mixed.json()["error"]["details"][0]["loc"] == ["skeleton", "preset"]
