@@ -94,22 +94,15 @@ def _rig_file(name: str) -> tuple[bytes, str]:
     return rebound(RIGS[name]()), "gltf"
 
 
-def bvh_metres_per_unit(rig) -> float:
-    """A BVH on a glTF rig is written below the armature node, in the skin's own units: the node's scale counts."""
-    return rig.metres_per_unit * abs(np.linalg.det(rig.root_parent[:3, :3])) ** (1 / 3)
-
-
 def in_blender(motion, fmt: str) -> np.ndarray:
     """(F, J, 3) the written joints' world positions where Blender puts them (Z up, metres). glTF: the scene is Y-up
-    metres; BVH: the file's own frame (below the glTF armature node) turned Z up, scaled to metres; USD: the
-    stage's axes kept (Z up here), scaled to metres."""
+    metres; BVH: the file's world frame (the transform above the root baked in), which Blender's importer turns
+    from Y up to Z up, scaled to metres; USD: the stage's axes kept (Z up here), scaled to metres."""
     rig = motion.rig
     if fmt == "glb":
         return motion.positions @ Z_UP_FROM_Y_UP.T
     if fmt == "bvh":
-        below = np.linalg.inv(rig.root_parent)
-        local = motion.positions @ below[:3, :3].T + below[:3, 3]
-        return local @ Z_UP_FROM_Y_UP.T * bvh_metres_per_unit(rig)
+        return motion.positions @ Z_UP_FROM_Y_UP.T * rig.metres_per_unit
     assert rig.up_axis == "Z"
     return motion.positions * rig.metres_per_unit
 
@@ -125,7 +118,7 @@ def test_blender_opens_every_file_written_on_a_users_rig(bpy_python, name, tmp_p
     for fmt in RIG_CASES[name]:
         paths.append(str(tmp_path / f"motion.{fmt}"))
         Path(paths[-1]).write_bytes(write_on_rig(motion, data, fmt))
-    results = blender_import(bpy_python, 20, paths, bvh_scale=bvh_metres_per_unit(rig))
+    results = blender_import(bpy_python, 20, paths, bvh_scale=rig.metres_per_unit)
     for fmt, result in zip(RIG_CASES[name], results, strict=True):
         assert result["armatures"] == 1, fmt
         assert sorted(result["bones"]) == sorted(rig.names), (fmt, len(result["bones"]), len(rig.names))

@@ -257,7 +257,7 @@ def test_bvh_on_the_users_joints_read_back_with_bvhio(name, tmp_path):
     for f in range(motion.frames):
         root.loadPose(f)
         positions[f] = [list(j.PositionWorld) for j in order]
-    positions = positions @ rig.root_parent[:3, :3].T + rig.root_parent[:3, 3]  # BVH lives below the armature
+    # the BVH is in the file's world frame: the transform above the root (here a Z-up cm armature) is baked in
     error_mm = np.linalg.norm(on_canonical_frame(report, positions) - clip.positions, axis=-1) * 1000
     assert error_mm.max() <= FIT_MM, error_mm.max()
     assert_lengths_kept(report, positions)

@@ -23,11 +23,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from pxr import Sdf, Usd, UsdSkel, Vt
 
 from ..export.bvh import euler_zxy_degrees
 from ..export.fixed import format_fixed
 from ..export.rig import ExportError, quat_to_matrix_np
+from ..kinematics import matrix_to_quat
 from .animate import RigMotion
 from .gltf import GLB_JSON_CHUNK, glb_json
 from .rig import UserRig
@@ -59,10 +61,33 @@ def write_on_rig(motion: RigMotion, data: bytes, fmt: str) -> bytes:
     return write_rig_gltf(motion, data, fmt) if fmt in ("glb", "gltf") else write_rig_usd(motion, data, fmt)
 
 
+def _bvh_frame(motion: RigMotion) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Offsets (J, 3), local rotations (F, J, 4) and the pelvis translation (F, 3) with the transform above the
+    root (a glTF armature node, a USD prim's transform) baked into the root joint, so the BVH is in the file's
+    world frame: BVH has no place for that transform, and without it a Blender-style armature (Z up, centimetres,
+    under a node that turns and scales it) came out lying on its back and 100× too large."""
+    rig, root = motion.rig, motion.rig.parents.index(-1)
+    parent, shift = rig.root_parent[:3, :3], rig.root_parent[:3, 3]
+    scale = abs(np.linalg.det(parent)) ** (1 / 3)
+    offsets = rig.offsets * scale  # below the root, every length is in the parent's scaled units
+    offsets[root] = parent @ rig.offsets[root] + shift
+    rotations = motion.rotations.copy()
+    turned = (parent / scale) @ quat_to_matrix_np(
+        rotations[:, root] / np.linalg.norm(rotations[:, root], axis=-1)[:, None]
+    )
+    rotations[:, root] = matrix_to_quat(torch.from_numpy(np.ascontiguousarray(turned))).numpy()
+    if motion.pelvis == root:
+        pelvis = motion.pelvis_translation @ parent.T + shift
+    else:
+        pelvis = motion.pelvis_translation * scale
+    return offsets, rotations, pelvis
+
+
 def write_rig_bvh(motion: RigMotion) -> bytes:
     rig = motion.rig
     if not np.allclose(rig.scales, 1.0, rtol=0, atol=1e-6):
         raise ExportError([{"loc": ["rig"], "msg": "BVH cannot carry joint scales; this rig's joints are scaled"}])
+    offsets, rotations, pelvis_translation = _bvh_frame(motion)
     children: list[list[int]] = [[] for _ in rig.names]
     for j, p in enumerate(rig.parents):
         if p >= 0:
@@ -74,7 +99,7 @@ def write_rig_bvh(motion: RigMotion) -> bytes:
         pad = "\t" * depth
         name = "_".join(rig.names[j].split())
         lines.append(f"{pad}{'ROOT' if depth == 0 else 'JOINT'} {name}")
-        offset = " ".join(f"{v:.6f}" for v in rig.offsets[j])
+        offset = " ".join(f"{v:.6f}" for v in offsets[j])
         channels = "6 Xposition Yposition Zposition" if j in translated else "3"
         lines.extend(
             [f"{pad}{{", f"{pad}\tOFFSET {offset}", f"{pad}\tCHANNELS {channels} Zrotation Xrotation Yrotation"]
@@ -83,19 +108,17 @@ def write_rig_bvh(motion: RigMotion) -> bytes:
         for c in children[j]:
             joint(c, depth + 1)
         if not children[j]:  # a tail half the bone long, along the bone in the joint's own rest frame
-            tail = 0.5 * quat_to_matrix_np(rig.rotations[j] / np.linalg.norm(rig.rotations[j])).T @ rig.offsets[j]
+            tail = 0.5 * quat_to_matrix_np(rig.rotations[j] / np.linalg.norm(rig.rotations[j])).T @ offsets[j]
             end = " ".join(f"{v:.6f}" for v in tail)
             lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{", f"{pad}\t\tOFFSET {end}", f"{pad}\t}}"])
         lines.append(f"{pad}}}")
 
     joint(rig.parents.index(-1), 0)
-    angles = euler_zxy_degrees(motion.rotations)  # (F, J, 3)
+    angles = euler_zxy_degrees(rotations)  # (F, J, 3)
     columns = []
     for j in order:
         if j in translated:
-            columns.append(
-                motion.pelvis_translation if j == motion.pelvis else np.tile(rig.offsets[j], (motion.frames, 1))
-            )
+            columns.append(pelvis_translation if j == motion.pelvis else np.tile(offsets[j], (motion.frames, 1)))
         columns.append(angles[:, j])
     values = np.concatenate(columns, axis=1)  # (F, channels)
     lines += ["MOTION", f"Frames: {motion.frames}", f"Frame Time: {1.0 / motion.fps:.8f}"]
