@@ -74,7 +74,9 @@ class JobService:
         self.store = store if store is not None else open_store(settings)
         self.worker = f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(4)}"
         self._running: dict[str, asyncio.Task] = {}
-        self._finished: dict[str, asyncio.Event] = {}  # set when a job this replica ran is stored (result waits)
+        # waiting fetches per job id: resolved with (job, file) when this replica stored the job, with None when
+        # the store announced that another replica did (then the waiter reads the store)
+        self._waiters: dict[str, list[asyncio.Future]] = {}
         self._wake = asyncio.Event()
         self._consumer: asyncio.Task | None = None
 
@@ -126,28 +128,50 @@ class JobService:
         return job
 
     async def result(self, job_id: str, owner: str, wait_s: float = 0.0) -> MotionFile:
-        """The finished job's file; its error when it failed; 409 while it runs (after waiting up to wait_s for
-        it to finish: at once when this replica runs it, else by polling the store every IDLE_POLL_S)."""
-        job = await self.get(job_id, owner)
-        deadline = time.monotonic() + wait_s
+        """The finished job's file; its error when it failed; 409 while it runs (after waiting up to wait_s)."""
+        job, data = await self.get(job_id, owner), None
         if job.state in UNFINISHED and wait_s > 0:
-            finished = self._finished.setdefault(job_id, asyncio.Event())  # set if this replica runs it
-            try:
-                while job.state in UNFINISHED and time.monotonic() < deadline:
-                    with contextlib.suppress(TimeoutError):
-                        await asyncio.wait_for(finished.wait(), min(IDLE_POLL_S, deadline - time.monotonic()))
-                    job = await self.get(job_id, owner)
-            finally:
-                if self._finished.get(job_id) is finished:
-                    del self._finished[job_id]
+            job, data = await self._wait_finished(job, owner, wait_s)
         if job.error is not None:
             raise ServiceError.from_dict(job.error)
         if job.state != "done" or job.meta is None:
             raise ServiceError(errors.CONFLICT, f"job {job_id} is {job.state} (stage {job.stage}); poll its status_url")
-        data = await asyncio.to_thread(self.store.result, job_id)
+        if data is None:
+            data = await asyncio.to_thread(self.store.result, job_id)
         if data is None:  # dropped between the two reads
             raise ServiceError(errors.GONE, f"job {job_id} expired")
         return MotionFile(data=data, **job.meta)
+
+    async def _wait_finished(self, job: JobRecord, owner: str, wait_s: float) -> tuple[JobRecord, bytes | None]:
+        """Wait for an unfinished job. Woken at once when this replica stores it (the outcome comes along: no store
+        read) or when the store announces another replica did (Redis); else it reads the store every IDLE_POLL_S
+        (SQLite shared by several processes, an announcement lost while Redis reconnected)."""
+        deadline = time.monotonic() + wait_s
+        while job.state in UNFINISHED and (left := deadline - time.monotonic()) > 0:
+            waiter = asyncio.get_running_loop().create_future()
+            self._waiters.setdefault(job.id, []).append(waiter)
+            try:
+                outcome = await asyncio.wait_for(waiter, min(IDLE_POLL_S, left))
+            except TimeoutError:
+                outcome = None
+            finally:
+                self._forget_waiter(job.id, waiter)
+            if outcome is not None:
+                return outcome
+            job = await self.get(job.id, owner)
+        return job, None
+
+    def _forget_waiter(self, job_id: str, waiter: asyncio.Future) -> None:
+        waiters = self._waiters.get(job_id, [])
+        if waiter in waiters:
+            waiters.remove(waiter)
+        if not waiters:
+            self._waiters.pop(job_id, None)
+
+    def _wake_waiters(self, job_id: str, outcome: tuple[JobRecord, bytes | None] | None) -> None:
+        for waiter in self._waiters.pop(job_id, []):
+            if not waiter.done():
+                waiter.set_result(outcome)
 
     async def cancel(self, job_id: str, owner: str) -> JobRecord:
         """Cancel a queued or running job (on whichever replica runs it); a finished one is deleted."""
@@ -160,6 +184,8 @@ class JobService:
     # ---- this replica's consumer ----------------------------------------------------------------------------
 
     def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        self.store.listen(lambda job_id: loop.call_soon_threadsafe(self._wake_waiters, job_id, None))
         self._consumer = asyncio.create_task(self._consume(), name="job-consumer")
 
     async def _consume(self) -> None:
@@ -221,9 +247,7 @@ class JobService:
             await asyncio.to_thread(self.store.finish, job, data)
         finally:
             self._running.pop(job.id, None)
-            finished = self._finished.pop(job.id, None)
-            if finished is not None:
-                finished.set()
+        self._wake_waiters(job.id, (job, data))
 
     async def _keep(self, job: JobRecord, stop: asyncio.Event) -> None:
         """Renew the claim, record the stage and notice a DELETE made on another replica, every KEEP_EVERY_S (the

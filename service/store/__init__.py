@@ -16,6 +16,7 @@ Registered rigs (issue 22) will live next to the jobs: the SQLite table `rigs` a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -81,6 +82,13 @@ class JobStore(Protocol):
 
     def counts(self) -> dict[str, int]:
         """Jobs per state (the `omniskel_jobs` gauge)."""
+
+    def listen(self, on_finished: Callable[[str], None]) -> None:
+        """Call on_finished(job_id), from a thread of the store's, whenever any replica finishes a job (Redis:
+        pub/sub). SQLite announces nothing: a waiting fetch on another process polls."""
+
+    def ping(self) -> None:
+        """Raise when the store cannot be reached (readiness)."""
 
     def close(self) -> None: ...
 

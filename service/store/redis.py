@@ -2,12 +2,16 @@
 update fields without read-modify-write); the work queue is a stream with a consumer group: a claim is a
 delivery, `keep` re-claims the entry to reset its idle time, `finish` acknowledges and deletes it, and an entry
 idle longer than the visibility timeout (its replica died) is taken over with XAUTOCLAIM. Results are strings
-(`omniskel:result:<id>`) indexed by finish time in a sorted set, with their total size in a counter."""
+(`omniskel:result:<id>`) indexed by finish time in a sorted set, with their total size in a counter. A finished
+job's id is published on `omniskel:finished`, so a waiting fetch on any replica wakes at once. Writes that belong
+together go out as one pipeline: a round trip to Redis costs about as much as the command itself."""
 
 from __future__ import annotations
 
 import json
+import threading
 import time
+from collections.abc import Callable
 
 import redis
 
@@ -18,6 +22,9 @@ QUEUE = PREFIX + "queue"  # stream of {"id": job id}; its length is the number o
 GROUP = "workers"
 RESULTS = PREFIX + "results"  # sorted set: job id → finished_at, for jobs whose result is stored
 RESULT_BYTES = PREFIX + "result_bytes"
+FINISHED_CHANNEL = PREFIX + "finished"  # pub/sub: the id of every job that finished
+LISTEN_RETRY_S = 1.0  # the listener's pause before it subscribes again after Redis went away
+LISTEN_POLL_S = 0.2  # how often the listener looks up from its subscription to see whether the store closed
 RIG_PREFIX = PREFIX + "rig:"  # registered rigs (issue 22)
 JSON_FIELDS = ("request", "finished_at", "expired_at", "meta", "error")
 
@@ -54,6 +61,8 @@ class RedisStore:
         self.r = redis.Redis.from_url(url, decode_responses=True, socket_timeout=10, health_check_interval=30)
         self.raw = redis.Redis.from_url(url, socket_timeout=30)  # result files are bytes
         self._group_ready = False  # created on first use: the server starts while Redis is still coming up
+        self._closed = threading.Event()
+        self._listener: threading.Thread | None = None
 
     def _ensure_group(self) -> None:
         if self._group_ready:
@@ -67,9 +76,13 @@ class RedisStore:
 
     def enqueue(self, job: JobRecord, max_unfinished: int, max_per_owner: int) -> None:
         self._ensure_group()
-        if self.r.xlen(QUEUE) >= max_unfinished:
+        pipe = self.r.pipeline(transaction=False)
+        pipe.xlen(QUEUE)
+        pipe.scard(_owner_key(job.owner))
+        unfinished, owned = pipe.execute()
+        if unfinished >= max_unfinished:
             raise StoreFullError(f"{max_unfinished} jobs are unfinished")
-        if self.r.scard(_owner_key(job.owner)) >= max_per_owner:
+        if owned >= max_per_owner:
             raise OwnerQuotaError(f"this key has {max_per_owner} unfinished jobs")
         fields = {
             "owner": job.owner,
@@ -110,20 +123,27 @@ class RedisStore:
             return _record(data["id"], pipe.execute()[-1])
 
     def _ack(self, entry: str, job_id: str, owner: str | None = None) -> None:
-        """The job is finished: off the queue and out of its owner's share."""
+        """The job is finished: off the queue and out of its owner's share, and announced."""
         if owner is None:
             owner = self.r.hget(_job_key(job_id), "owner")
         pipe = self.r.pipeline()
+        self._queue_ack(pipe, entry, job_id, owner)
+        pipe.execute()
+
+    @staticmethod
+    def _queue_ack(pipe: redis.client.Pipeline, entry: str, job_id: str, owner: str | None) -> None:
         pipe.xack(QUEUE, GROUP, entry)
         pipe.xdel(QUEUE, entry)
         if owner is not None:
             pipe.srem(_owner_key(owner), job_id)
-        pipe.execute()
+        pipe.publish(FINISHED_CHANNEL, job_id)
 
     def _settle_cancelled(self, job_id: str, entry: str) -> None:
         fields = {"state": "cancelled", "finished_at": json.dumps(time.time()), "error": json.dumps(CANCELLED_ERROR)}
-        self.r.hset(_job_key(job_id), mapping=fields)
-        self.r.expire(_job_key(job_id), int(self.limits.ttl_s + self.limits.tombstone_s))
+        pipe = self.r.pipeline()
+        pipe.hset(_job_key(job_id), mapping=fields)
+        pipe.expire(_job_key(job_id), int(self.limits.ttl_s + self.limits.tombstone_s))
+        pipe.execute()
         self._ack(entry, job_id)
 
     def keep(self, job_id: str, worker: str, stage: str) -> bool:
@@ -136,25 +156,30 @@ class RedisStore:
         return cancel != "1"
 
     def finish(self, job: JobRecord, result: bytes | None) -> None:
+        """Two round trips: the outcome, its file and what the ack needs (one MULTI on the bytes connection),
+        then the size counter, the ack and the announcement."""
         key = _job_key(job.id)
         fields = {"state": job.state, "stage": job.stage, "finished_at": json.dumps(job.finished_at)}
         fields.update({name: json.dumps(getattr(job, name)) for name in ("meta", "error")})
+        pipe = self.raw.pipeline()
         if result is not None:
-            self.raw.set(_result_key(job.id), result, ex=int(self.limits.ttl_s) + 60)  # the sweep drops it first
             fields["result_bytes"] = str(len(result))
-        pipe = self.r.pipeline()  # one round trip: the outcome, its index entry, and what the ack needs
-        if result is not None:
+            pipe.set(_result_key(job.id), result, ex=int(self.limits.ttl_s) + 60)  # the sweep drops it first
             pipe.zadd(RESULTS, {job.id: job.finished_at})
         pipe.hset(key, mapping=fields)
         pipe.hdel(key, "claimed_by")
         pipe.expire(key, int(self.limits.ttl_s + self.limits.tombstone_s))
         pipe.hmget(key, "entry", "owner")
         replies = pipe.execute()
-        entry, owner = replies[-1]
-        if result is not None and replies[0]:  # newly indexed: counted once, also when a job ran twice
-            self.r.incrby(RESULT_BYTES, len(result))
+        entry, owner = (value.decode() if value is not None else None for value in replies[-1])
+        pipe = self.r.pipeline()
+        if result is not None and replies[1]:  # newly indexed: counted once, also when a job ran twice
+            pipe.incrby(RESULT_BYTES, len(result))
         if entry is not None:
-            self._ack(entry, job.id, owner)
+            self._queue_ack(pipe, entry, job.id, owner)
+        else:
+            pipe.publish(FINISHED_CHANNEL, job.id)
+        pipe.execute()
 
     def release(self, job_id: str) -> None:
         key = _job_key(job_id)
@@ -218,6 +243,30 @@ class RedisStore:
         running = self.r.xpending(QUEUE, GROUP)["pending"]
         return {"queued": unfinished - running, "running": running, "done": self.r.zcard(RESULTS)}
 
+    def listen(self, on_finished: Callable[[str], None]) -> None:
+        """A daemon thread subscribed to FINISHED_CHANNEL (again after Redis went away) until close()."""
+
+        def run() -> None:
+            while not self._closed.is_set():
+                try:
+                    with self.r.pubsub(ignore_subscribe_messages=True) as pubsub:
+                        pubsub.subscribe(FINISHED_CHANNEL)
+                        while not self._closed.is_set():
+                            message = pubsub.get_message(timeout=LISTEN_POLL_S)
+                            if message is not None:
+                                on_finished(message["data"])
+                except redis.RedisError:
+                    self._closed.wait(LISTEN_RETRY_S)
+
+        self._listener = threading.Thread(target=run, name="job-store-listener", daemon=True)
+        self._listener.start()
+
+    def ping(self) -> None:
+        self.r.ping()
+
     def close(self) -> None:
+        self._closed.set()
+        if self._listener is not None:  # its connection comes from the pool closed below
+            self._listener.join(LISTEN_RETRY_S + LISTEN_POLL_S)
         self.r.close()
         self.raw.close()

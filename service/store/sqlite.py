@@ -7,6 +7,7 @@ import json
 import sqlite3
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from . import CANCELLED_ERROR, FINISHED, JobRecord, Limits, OwnerQuotaError, StoreFullError
@@ -214,6 +215,13 @@ class SqliteStore:
                 "SELECT state, count(*) FROM jobs WHERE expired_at IS NULL GROUP BY state"
             ).fetchall()
         return dict(rows)
+
+    def listen(self, on_finished: Callable[[str], None]) -> None:
+        """Nothing to announce across processes; this process's own finishes wake its waiters directly."""
+
+    def ping(self) -> None:
+        with self._lock:
+            self._db.execute("SELECT 1 FROM jobs LIMIT 1").fetchall()
 
     def close(self) -> None:
         with self._lock:

@@ -3,6 +3,7 @@ replicas sharing one Redis, a replica killed mid-job, results surviving restarts
 
 from __future__ import annotations
 
+import queue
 import signal
 import time
 
@@ -77,6 +78,24 @@ def test_cancel_queued_running_and_finished_jobs(store):
     assert store.cancel("queued").state == "cancelled"  # nobody had claimed it: cancelled at once
     assert store.claim("w", 30) is None
     assert store.cancel("nope") is None
+
+
+def test_redis_announces_every_finished_job_to_every_replica(redis_url):
+    """A waiting fetch on any replica wakes on the announcement instead of polling the store."""
+    runner, other = RedisStore(redis_url, LIMITS), RedisStore(redis_url, LIMITS)
+    runner.r.flushdb()
+    heard: queue.Queue[str] = queue.Queue()
+    other.listen(heard.put)
+    try:
+        time.sleep(0.3)  # the listener thread subscribes
+        for name in ("done", "cancelled"):
+            runner.enqueue(job(name), 10, 10)
+        finish(runner, runner.claim("w", 30), b"file")
+        runner.cancel("cancelled")
+        assert [heard.get(timeout=5), heard.get(timeout=5)] == ["done", "cancelled"]
+    finally:
+        runner.close()
+        other.close()
 
 
 # ---- real server processes ----------------------------------------------------------------------------------
