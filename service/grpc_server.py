@@ -1,5 +1,5 @@
 """gRPC adapter (grpc.aio, on the same event loop and engine as REST): MotionService, grpc.health.v1 that
-follows the engine's readiness, and server reflection."""
+follows /readyz and /livez, and server reflection."""
 
 from __future__ import annotations
 
@@ -32,6 +32,7 @@ log = logging.getLogger("omniskel.grpc")
 
 SERVICE_NAME = motion_pb2.DESCRIPTOR.services_by_name["MotionService"].full_name
 READINESS_SERVICES = ("", "readiness", SERVICE_NAME)
+HEALTH_REFRESH_S = 0.25
 # Enum value ↔ registry name (FORMAT_BVH ↔ "bvh"); a registry format missing from the proto fails here.
 FORMAT_ENUM = {name: motion_pb2.Format.Value(f"FORMAT_{name.upper()}") for name in registry.formats()}
 FORMAT_NAMES = {value: name for name, value in FORMAT_ENUM.items()}
@@ -181,18 +182,41 @@ def _progress(stage: str) -> motion_pb2.GenerateEvent:
 
 
 class HealthBridge:
-    """Mirrors the engine state into grpc.health.v1: SERVING only while ready; "liveness" SERVING while up."""
+    """Mirrors the runtime's health into grpc.health.v1, like /readyz and /livez: readiness (the engine can serve
+    and the job store answers) on READINESS_SERVICES, the worker stall check on "liveness". Updated at every
+    engine state change and every HEALTH_REFRESH_S (a store outage or a stall is no event); watchers hear changes."""
 
-    def __init__(self, servicer: health.aio.HealthServicer):
+    def __init__(self, servicer: health.aio.HealthServicer, runtime: Runtime):
         self.servicer = servicer
+        self.runtime = runtime
+        self._shown: dict[str, int] = {}
+        self._refresher: asyncio.Task | None = None  # held here: the loop keeps only a weak reference
 
-    async def set_ready(self, ready: bool) -> None:
-        status = health_pb2.HealthCheckResponse.SERVING if ready else health_pb2.HealthCheckResponse.NOT_SERVING
-        for name in READINESS_SERVICES:
-            await self.servicer.set(name, status)
+    async def refresh(self) -> None:
+        ready = self.runtime.not_ready() is None
+        await self._show(READINESS_SERVICES, ready)
+        await self._show(("liveness",), self.runtime.stalled() is None)
+
+    async def _show(self, names: tuple[str, ...], serving: bool) -> None:
+        status = health_pb2.HealthCheckResponse.SERVING if serving else health_pb2.HealthCheckResponse.NOT_SERVING
+        for name in names:
+            if self._shown.get(name) != status:
+                self._shown[name] = status
+                await self.servicer.set(name, status)
 
     def on_state(self, state: str) -> None:
-        asyncio.get_running_loop().create_task(self.set_ready(state == "ready"))
+        asyncio.get_running_loop().create_task(self.refresh())
+
+    async def start(self) -> None:
+        """Show the health now, then follow it (until the server's loop ends)."""
+        await self.refresh()
+        self.runtime.engine.on_state_change(self.on_state)
+        self._refresher = asyncio.get_running_loop().create_task(self._follow(), name="grpc-health")
+
+    async def _follow(self) -> None:
+        while True:
+            await asyncio.sleep(HEALTH_REFRESH_S)
+            await self.refresh()
 
 
 async def create_server(runtime: Runtime, host: str) -> tuple[grpc.aio.Server, int]:
@@ -206,10 +230,7 @@ async def create_server(runtime: Runtime, host: str) -> tuple[grpc.aio.Server, i
     motion_pb2_grpc.add_MotionServiceServicer_to_server(MotionServicer(runtime), server)
     health_servicer = health.aio.HealthServicer()
     health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)
-    bridge = HealthBridge(health_servicer)
-    await bridge.set_ready(runtime.engine.ready)
-    await health_servicer.set("liveness", health_pb2.HealthCheckResponse.SERVING)
-    runtime.engine.on_state_change(bridge.on_state)
+    await HealthBridge(health_servicer, runtime).start()
     if settings.grpc_reflection:
         names = (SERVICE_NAME, health_pb2.DESCRIPTOR.services_by_name["Health"].full_name, reflection.SERVICE_NAME)
         reflection.enable_server_reflection(names, server)

@@ -79,6 +79,7 @@ class JobService:
         self._waiters: dict[str, list[asyncio.Future]] = {}
         self._wake = asyncio.Event()
         self._consumer: asyncio.Task | None = None
+        self.store_error: Exception | None = None  # the last store call's failure (None: it answered); readiness
 
     # ---- the adapters' side ---------------------------------------------------------------------------------
 
@@ -93,7 +94,7 @@ class JobService:
         s = self.settings
         per_owner = math.ceil(s.max_queue_share * s.max_jobs) if s.auth_enabled else s.max_jobs
         try:
-            await asyncio.to_thread(self.store.enqueue, job, s.max_jobs, per_owner)
+            claimed = await asyncio.to_thread(self._enqueue_and_claim, job, per_owner, self._has_slot())
         except OwnerQuotaError as exc:
             raise ServiceError(
                 errors.QUOTA_EXCEEDED, f"{exc} (its share of the queue); retry later", retry_after_s=5
@@ -105,8 +106,22 @@ class JobService:
             raise ServiceError(
                 errors.NOT_QUEUED, "the job store is unavailable; retry later", retry_after_s=5
             ) from None
-        self._wake.set()
+        if claimed is not None:
+            self._start(claimed)
+        else:
+            self._wake.set()
         return job
+
+    def _enqueue_and_claim(self, job: JobRecord, per_owner: int, has_slot: bool) -> JobRecord | None:
+        """Store the job (in a worker thread); with a free batch slot here, also claim the next job (usually this
+        one) in the same thread hop, so its generation starts without waiting for the consumer to wake."""
+        self.store.enqueue(job, self.settings.max_jobs, per_owner)
+        if not has_slot:
+            return None
+        try:
+            return self.store.claim(self.worker, self.settings.job_visibility_s)
+        except Exception:  # queued all the same: the consumer claims it once the store answers
+            return None
 
     async def get(self, job_id: str, owner: str) -> JobRecord:
         """The job, or 404 (unknown, or another key's) / 410 (its result expired)."""
@@ -193,25 +208,50 @@ class JobService:
         while True:
             if time.monotonic() - last_sweep > SWEEP_EVERY_S:
                 last_sweep = time.monotonic()
-                with contextlib.suppress(Exception):  # a store hiccup must not stop the consumer
-                    dropped = await asyncio.to_thread(self.store.sweep)
-                    self.metrics.jobs_evicted.inc(dropped)
-                    counts = await asyncio.to_thread(self.store.counts)
-                    for state in JOB_STATES:
-                        self.metrics.jobs.labels(state).set(counts.get(state, 0))
+                await self._sweep()
             job = None
-            if self.engine.ready and len(self._running) < self.settings.max_batch_size:
+            if self._has_slot():
                 try:
                     job = await asyncio.to_thread(self.store.claim, self.worker, self.settings.job_visibility_s)
+                    self._store_answered(None)
                 except Exception as exc:
-                    log.error("job store: claim failed: %r", exc)
+                    self._store_answered(exc)
                     await asyncio.sleep(STORE_RETRY_S)
             if job is None:
                 self._wake.clear()
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(self._wake.wait(), IDLE_POLL_S)
                 continue
-            self._running[job.id] = asyncio.create_task(self._run(job), name=f"job-{job.id[:8]}")
+            self._start(job)
+
+    def _has_slot(self) -> bool:
+        """This replica takes another job: the engine serves and fewer than max_batch_size jobs run here."""
+        return self.engine.ready and len(self._running) < self.settings.max_batch_size
+
+    def _start(self, job: JobRecord) -> None:
+        self._running[job.id] = asyncio.create_task(self._run(job), name=f"job-{job.id[:8]}")
+
+    async def _sweep(self) -> None:
+        """Expire old results and refresh the job gauges; also this replica's look at whether the store answers
+        while no claim does (the engine is not ready, or every batch slot is taken)."""
+        try:
+            dropped = await asyncio.to_thread(self.store.sweep)
+            counts = await asyncio.to_thread(self.store.counts)
+        except Exception as exc:  # a store hiccup must not stop the consumer
+            self._store_answered(exc)
+            return
+        self._store_answered(None)
+        self.metrics.jobs_evicted.inc(dropped)
+        for state in JOB_STATES:
+            self.metrics.jobs.labels(state).set(counts.get(state, 0))
+
+    def _store_answered(self, error: Exception | None) -> None:
+        """Record whether the store's last call succeeded (readiness follows it); log only the changes."""
+        if error is not None and self.store_error is None:
+            log.error("job store unreachable: %r", error)
+        elif error is None and self.store_error is not None:
+            log.warning("job store reachable again")
+        self.store_error = error
 
     async def _run(self, job: JobRecord) -> None:
         """Run one claimed job to its stored outcome (or give it back to the queue)."""

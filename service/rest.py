@@ -411,17 +411,14 @@ def create_app(runtime: Runtime) -> FastAPI:
     # ---- health and metrics (always open) ---------------------------------------------------------------------
 
     async def live(request: Request) -> dict | JSONResponse:
-        stalled = engine.stalled_s()
-        if stalled <= settings.worker_stall_s:
-            return {"status": "alive"}
-        stuck = ServiceError(errors.NOT_READY, f"the worker has made no progress on queued work for {stalled:.0f} s")
-        return _error_response(stuck, rid_of(request))
+        stuck = runtime.stalled()
+        return {"status": "alive"} if stuck is None else _error_response(stuck, rid_of(request))
 
     async def ready(request: Request) -> JSONResponse:
-        if engine.ready:
+        why = runtime.not_ready()
+        if why is None:
             return JSONResponse({"status": "ready", "model_id": engine.model_id})
-        kind = errors.DRAINING if engine.state in ("draining", "stopped") else errors.NOT_READY
-        return _error_response(ServiceError(kind, f"{engine.state}: {engine.state_reason}"), rid_of(request))
+        return _error_response(why, rid_of(request))
 
     async def metrics() -> Response:
         return Response(runtime.metrics.render(), media_type=runtime.metrics.content_type)

@@ -90,6 +90,25 @@ class Runtime:
             if not self.inflight[owner]:
                 del self.inflight[owner]
 
+    def not_ready(self) -> ServiceError | None:
+        """Why this replica should get no traffic now (None: ready): the engine cannot serve, or the job store does
+        not answer (jobs could be neither queued nor fetched here). /readyz and gRPC health readiness."""
+        engine = self.engine
+        if not engine.ready:
+            kind = errors.DRAINING if engine.state in ("draining", "stopped") else errors.NOT_READY
+            return ServiceError(kind, f"{engine.state}: {engine.state_reason}")
+        if self.jobs.store_error is not None:
+            return ServiceError(errors.NOT_READY, f"the job store is unreachable: {self.jobs.store_error!r}")
+        return None
+
+    def stalled(self) -> ServiceError | None:
+        """Why this process should be restarted (None: alive): the worker has made no progress on queued work for
+        longer than worker_stall_s. /livez and gRPC health "liveness"."""
+        stalled_s = self.engine.stalled_s()
+        if stalled_s <= self.settings.worker_stall_s:
+            return None
+        return ServiceError(errors.NOT_READY, f"the worker has made no progress on queued work for {stalled_s:.0f} s")
+
     @staticmethod
     def owner_of(authorization: str | None) -> str:
         """Who a job belongs to: a digest of the bearer key ("" without one), so the store never holds keys."""

@@ -87,9 +87,6 @@ class JobStore(Protocol):
         """Call on_finished(job_id), from a thread of the store's, whenever any replica finishes a job (Redis:
         pub/sub). SQLite announces nothing: a waiting fetch on another process polls."""
 
-    def ping(self) -> None:
-        """Raise when the store cannot be reached (readiness)."""
-
     def close(self) -> None: ...
 
 

@@ -261,9 +261,6 @@ class RedisStore:
         self._listener = threading.Thread(target=run, name="job-store-listener", daemon=True)
         self._listener.start()
 
-    def ping(self) -> None:
-        self.r.ping()
-
     def close(self) -> None:
         self._closed.set()
         if self._listener is not None:  # its connection comes from the pool closed below

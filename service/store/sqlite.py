@@ -219,10 +219,6 @@ class SqliteStore:
     def listen(self, on_finished: Callable[[str], None]) -> None:
         """Nothing to announce across processes; this process's own finishes wake its waiters directly."""
 
-    def ping(self) -> None:
-        with self._lock:
-            self._db.execute("SELECT 1 FROM jobs LIMIT 1").fetchall()
-
     def close(self) -> None:
         with self._lock:
             self._db.close()
