@@ -183,6 +183,11 @@ class JobService:
         if not waiters:
             self._waiters.pop(job_id, None)
 
+    def _announced(self, job_id: str) -> None:
+        """The store says a job finished somewhere; for a job running here the runner hands over the outcome."""
+        if job_id not in self._running:
+            self._wake_waiters(job_id, None)
+
     def _wake_waiters(self, job_id: str, outcome: tuple[JobRecord, bytes | None] | None) -> None:
         for waiter in self._waiters.pop(job_id, []):
             if not waiter.done():
@@ -200,7 +205,7 @@ class JobService:
 
     def start(self) -> None:
         loop = asyncio.get_running_loop()
-        self.store.listen(lambda job_id: loop.call_soon_threadsafe(self._wake_waiters, job_id, None))
+        self.store.listen(lambda job_id: loop.call_soon_threadsafe(self._announced, job_id))
         self._consumer = asyncio.create_task(self._consume(), name="job-consumer")
 
     async def _consume(self) -> None:

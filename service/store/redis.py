@@ -25,8 +25,14 @@ RESULT_BYTES = PREFIX + "result_bytes"
 FINISHED_CHANNEL = PREFIX + "finished"  # pub/sub: the id of every job that finished
 LISTEN_RETRY_S = 1.0  # the listener's pause before it subscribes again after Redis went away
 LISTEN_POLL_S = 0.2  # how often the listener looks up from its subscription to see whether the store closed
+TAKEOVER_EVERY_S = 1.0  # at most this often (or a quarter of the visibility timeout) a claim looks for stale jobs
 RIG_PREFIX = PREFIX + "rig:"  # registered rigs (issue 22)
 JSON_FIELDS = ("request", "finished_at", "expired_at", "meta", "error")
+# KEYS: RESULTS, RESULT_BYTES; ARGV: finished_at, job id, size. Indexes a stored result and counts its size once,
+# also when a job ran twice (a replica died after storing it).
+INDEX_RESULT = """
+if redis.call('ZADD', KEYS[1], ARGV[1], ARGV[2]) == 1 then redis.call('INCRBY', KEYS[2], ARGV[3]) end
+"""
 
 
 def _job_key(job_id: str) -> str:
@@ -63,6 +69,9 @@ class RedisStore:
         self._group_ready = False  # created on first use: the server starts while Redis is still coming up
         self._closed = threading.Event()
         self._listener: threading.Thread | None = None
+        self._index_result = self.raw.register_script(INDEX_RESULT)
+        self._entries: dict[str, str] = {}  # job id → its stream entry, for the jobs this store claimed
+        self._takeover_at = 0.0  # monotonic time of the next look for stale jobs
 
     def _ensure_group(self) -> None:
         if self._group_ready:
@@ -101,8 +110,7 @@ class RedisStore:
     def claim(self, worker: str, visibility_s: float) -> JobRecord | None:
         self._ensure_group()
         while True:
-            _, stale, _ = self.r.xautoclaim(QUEUE, GROUP, worker, int(visibility_s * 1000), "0-0", count=1)
-            entries = stale or [
+            entries = self._stale(worker, visibility_s) or [
                 e for _, batch in self.r.xreadgroup(GROUP, worker, {QUEUE: ">"}, count=1) for e in batch
             ]
             if not entries:
@@ -120,7 +128,18 @@ class RedisStore:
             pipe.hset(key, mapping={"entry": entry, "claimed_by": worker})
             pipe.hincrby(key, "attempts", 1)
             pipe.hgetall(key)
+            self._entries[data["id"]] = entry
             return _record(data["id"], pipe.execute()[-1])
+
+    def _stale(self, worker: str, visibility_s: float) -> list:
+        """One entry claimed more than visibility_s ago (its replica died), taken over for `worker`; looked for
+        on every claim while there are some, else at most every TAKEOVER_EVERY_S (a round trip saved per claim)."""
+        if time.monotonic() < self._takeover_at:
+            return []
+        _, stale, _ = self.r.xautoclaim(QUEUE, GROUP, worker, int(visibility_s * 1000), "0-0", count=1)
+        if not stale:
+            self._takeover_at = time.monotonic() + min(TAKEOVER_EVERY_S, visibility_s / 4)
+        return stale
 
     def _ack(self, entry: str, job_id: str, owner: str | None = None) -> None:
         """The job is finished: off the queue and out of its owner's share, and announced."""
@@ -156,33 +175,29 @@ class RedisStore:
         return cancel != "1"
 
     def finish(self, job: JobRecord, result: bytes | None) -> None:
-        """Two round trips: the outcome, its file and what the ack needs (one MULTI on the bytes connection),
-        then the size counter, the ack and the announcement."""
+        """One round trip (a MULTI on the bytes connection): the outcome, its file and its index entry, the ack
+        (the entry this store claimed; looked up when another instance did) and the announcement."""
         key = _job_key(job.id)
+        entry = self._entries.pop(job.id, None) or self.r.hget(key, "entry")
         fields = {"state": job.state, "stage": job.stage, "finished_at": json.dumps(job.finished_at)}
         fields.update({name: json.dumps(getattr(job, name)) for name in ("meta", "error")})
         pipe = self.raw.pipeline()
         if result is not None:
             fields["result_bytes"] = str(len(result))
             pipe.set(_result_key(job.id), result, ex=int(self.limits.ttl_s) + 60)  # the sweep drops it first
-            pipe.zadd(RESULTS, {job.id: job.finished_at})
+            self._index_result(keys=[RESULTS, RESULT_BYTES], args=[job.finished_at, job.id, len(result)], client=pipe)
         pipe.hset(key, mapping=fields)
         pipe.hdel(key, "claimed_by")
         pipe.expire(key, int(self.limits.ttl_s + self.limits.tombstone_s))
-        pipe.hmget(key, "entry", "owner")
-        replies = pipe.execute()
-        entry, owner = (value.decode() if value is not None else None for value in replies[-1])
-        pipe = self.r.pipeline()
-        if result is not None and replies[1]:  # newly indexed: counted once, also when a job ran twice
-            pipe.incrby(RESULT_BYTES, len(result))
         if entry is not None:
-            self._queue_ack(pipe, entry, job.id, owner)
+            self._queue_ack(pipe, entry, job.id, job.owner)
         else:
             pipe.publish(FINISHED_CHANNEL, job.id)
         pipe.execute()
 
     def release(self, job_id: str) -> None:
         key = _job_key(job_id)
+        self._entries.pop(job_id, None)
         entry = self.r.hget(key, "entry")
         new_entry = self.r.xadd(QUEUE, {"id": job_id})
         self.r.hset(key, "entry", new_entry)
