@@ -12,11 +12,13 @@ import json
 import threading
 import time
 from collections.abc import Callable
+from typing import Any, TypeVar
 
 import redis
 
 from . import CANCELLED_ERROR, FINISHED, JobRecord, Limits, OwnerQuotaError, StoreFullError
 
+T = TypeVar("T")
 PREFIX = "omniskel:"
 QUEUE = PREFIX + "queue"  # stream of {"id": job id}; its length is the number of unfinished jobs
 GROUP = "workers"
@@ -83,6 +85,19 @@ class RedisStore:
                 raise
         self._group_ready = True
 
+    def _in_group(self, call: Callable[..., T], *args: Any) -> T:
+        """call(*args) with the consumer group there: created again when Redis lost it (restarted without
+        persistence, or flushed), so the replicas recover without a restart of their own."""
+        self._ensure_group()
+        try:
+            return call(*args)
+        except redis.ResponseError as exc:
+            if "NOGROUP" not in str(exc):
+                raise
+        self._group_ready = False
+        self._ensure_group()
+        return call(*args)
+
     def enqueue(self, job: JobRecord, max_unfinished: int, max_per_owner: int) -> None:
         self._ensure_group()
         pipe = self.r.pipeline(transaction=False)
@@ -108,7 +123,9 @@ class RedisStore:
         self.r.hset(_job_key(job.id), "entry", entry)
 
     def claim(self, worker: str, visibility_s: float) -> JobRecord | None:
-        self._ensure_group()
+        return self._in_group(self._claim, worker, visibility_s)
+
+    def _claim(self, worker: str, visibility_s: float) -> JobRecord | None:
         while True:
             entries = self._stale(worker, visibility_s) or [
                 e for _, batch in self.r.xreadgroup(GROUP, worker, {QUEUE: ">"}, count=1) for e in batch
@@ -253,7 +270,9 @@ class RedisStore:
         return dropped
 
     def counts(self) -> dict[str, int]:
-        self._ensure_group()
+        return self._in_group(self._counts)
+
+    def _counts(self) -> dict[str, int]:
         unfinished = self.r.xlen(QUEUE)
         running = self.r.xpending(QUEUE, GROUP)["pending"]
         return {"queued": unfinished - running, "running": running, "done": self.r.zcard(RESULTS)}

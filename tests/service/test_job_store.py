@@ -3,6 +3,7 @@ replicas sharing one Redis, a replica killed mid-job, results surviving restarts
 
 from __future__ import annotations
 
+import os
 import queue
 import signal
 import time
@@ -15,16 +16,30 @@ from omniskel.service.store.sqlite import SqliteStore
 
 BODY = {"text": "a person walks forward", "duration_s": 2.0, "seed": 11, "format": "bvh"}
 LIMITS = Limits(ttl_s=60, max_result_bytes=10_000, max_total_result_bytes=250, tombstone_s=600)
+RESULT_SIZE = 200_000  # a long clip's file
+CAPPED = Limits(ttl_s=3600, max_result_bytes=RESULT_SIZE, max_total_result_bytes=50 * RESULT_SIZE, tombstone_s=3600)
+RSS_GROWTH_BOUND = 16 * 2**20  # after the first few hundred jobs: allocator noise, not a result kept
+
+
+def open_backend(request, tmp_path, limits: Limits):
+    """The store `request.param` names, empty."""
+    if request.param == "sqlite":
+        return SqliteStore(tmp_path / "jobs.sqlite3", limits)
+    backend = RedisStore(request.getfixturevalue("redis_url"), limits)
+    backend.r.flushdb()
+    return backend
 
 
 @pytest.fixture(params=["sqlite", "redis"])
 def store(request, tmp_path):
-    if request.param == "sqlite":
-        backend = SqliteStore(tmp_path / "jobs.sqlite3", LIMITS)
-    else:
-        url = request.getfixturevalue("redis_url")
-        backend = RedisStore(url, LIMITS)
-        backend.r.flushdb()
+    backend = open_backend(request, tmp_path, LIMITS)
+    yield backend
+    backend.close()
+
+
+@pytest.fixture(params=["sqlite", "redis"])
+def capped_store(request, tmp_path):
+    backend = open_backend(request, tmp_path, CAPPED)
     yield backend
     backend.close()
 
@@ -78,6 +93,46 @@ def test_cancel_queued_running_and_finished_jobs(store):
     assert store.cancel("queued").state == "cancelled"  # nobody had claimed it: cancelled at once
     assert store.claim("w", 30) is None
     assert store.cancel("nope") is None
+
+
+def stored_results(store) -> tuple[int, int]:
+    """How many results the store really holds and their bytes (the data, not the store's own counter)."""
+    if isinstance(store, SqliteStore):
+        with store._lock:
+            count, total = store._db.execute(
+                "SELECT count(*), coalesce(sum(length(result)), 0) FROM jobs WHERE result IS NOT NULL"
+            ).fetchone()
+        return count, total
+    keys = list(store.r.scan_iter(match="omniskel:result:*", count=1000))
+    return len(keys), sum(store.r.strlen(key) for key in keys)
+
+
+def rss_bytes() -> int:
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def test_a_thousand_large_results_stay_within_the_cap_and_the_memory_bound(capped_store):
+    """1,000 finished jobs of 200 KB through a store capped at 50 results (10 MB), swept after each job as the
+    consumer does every second: what is stored never passes the cap for longer than one job, and neither this
+    process's RSS (the store client; for SQLite the whole store) nor Redis's own memory keeps growing."""
+    store, cap = capped_store, CAPPED.max_total_result_bytes
+    filler = os.urandom(RESULT_SIZE - 8)
+    rss_after_warmup = 0
+    for n in range(1000):
+        record = job(f"j{n:04d}")
+        store.enqueue(record, 10, 10)
+        finish(store, store.claim("w", 30), n.to_bytes(8, "big") + filler)
+        store.sweep()
+        if n == 300:
+            rss_after_warmup = rss_bytes()
+        if n % 100 == 99:
+            count, total = stored_results(store)
+            assert total <= cap and count == cap // RESULT_SIZE
+    assert rss_bytes() - rss_after_warmup < RSS_GROWTH_BOUND
+    assert store.result("j0999")[:8] == (999).to_bytes(8, "big") and store.get("j0000").expired_at is not None
+    if isinstance(store, RedisStore):
+        assert store.r.info("memory")["used_memory"] < cap + 16 * 2**20
 
 
 def test_redis_announces_every_finished_job_to_every_replica(redis_url):
