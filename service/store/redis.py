@@ -8,6 +8,7 @@ together go out as one pipeline: a round trip to Redis costs about as much as th
 
 from __future__ import annotations
 
+import itertools
 import json
 import threading
 import time
@@ -30,6 +31,16 @@ LISTEN_POLL_S = 0.2  # how often the listener looks up from its subscription to 
 TAKEOVER_EVERY_S = 1.0  # at most this often (or a quarter of the visibility timeout) a claim looks for stale jobs
 RIG_PREFIX = PREFIX + "rig:"  # registered rigs (issue 22)
 JSON_FIELDS = ("request", "finished_at", "expired_at", "meta", "error")
+# KEYS: QUEUE, the owner's set, the job hash; ARGV: max unfinished, max per owner, job id, the hash's fields and
+# values. Refuses past a limit ("full", "owner"), else stores the job and queues it ("queued").
+ENQUEUE = """
+if redis.call('XLEN', KEYS[1]) >= tonumber(ARGV[1]) then return 'full' end
+if redis.call('SCARD', KEYS[2]) >= tonumber(ARGV[2]) then return 'owner' end
+redis.call('HSET', KEYS[3], unpack(ARGV, 4))
+redis.call('SADD', KEYS[2], ARGV[3])
+redis.call('HSET', KEYS[3], 'entry', redis.call('XADD', KEYS[1], '*', 'id', ARGV[3]))
+return 'queued'
+"""
 # KEYS: RESULTS, RESULT_BYTES; ARGV: finished_at, job id, size. Indexes a stored result and counts its size once,
 # also when a job ran twice (a replica died after storing it).
 INDEX_RESULT = """
@@ -72,6 +83,7 @@ class RedisStore:
         self._closed = threading.Event()
         self._listener: threading.Thread | None = None
         self._index_result = self.raw.register_script(INDEX_RESULT)
+        self._enqueue = self.r.register_script(ENQUEUE)
         self._entries: dict[str, str] = {}  # job id → its stream entry, for the jobs this store claimed
         self._takeover_at = 0.0  # monotonic time of the next look for stale jobs
 
@@ -99,15 +111,8 @@ class RedisStore:
         return call(*args)
 
     def enqueue(self, job: JobRecord, max_unfinished: int, max_per_owner: int) -> None:
+        """One round trip: ENQUEUE checks both limits and stores the job with its queue entry atomically."""
         self._ensure_group()
-        pipe = self.r.pipeline(transaction=False)
-        pipe.xlen(QUEUE)
-        pipe.scard(_owner_key(job.owner))
-        unfinished, owned = pipe.execute()
-        if unfinished >= max_unfinished:
-            raise StoreFullError(f"{max_unfinished} jobs are unfinished")
-        if owned >= max_per_owner:
-            raise OwnerQuotaError(f"this key has {max_per_owner} unfinished jobs")
         fields = {
             "owner": job.owner,
             "request": json.dumps(job.request),
@@ -115,12 +120,14 @@ class RedisStore:
             "state": job.state,
             "stage": job.stage,
         }
-        pipe = self.r.pipeline()  # MULTI/EXEC: the job and its queue entry appear together
-        pipe.hset(_job_key(job.id), mapping=fields)
-        pipe.sadd(_owner_key(job.owner), job.id)
-        pipe.xadd(QUEUE, {"id": job.id})
-        _, _, entry = pipe.execute()
-        self.r.hset(_job_key(job.id), "entry", entry)
+        keys = [QUEUE, _owner_key(job.owner), _job_key(job.id)]
+        verdict = self._enqueue(
+            keys=keys, args=[max_unfinished, max_per_owner, job.id, *itertools.chain(*fields.items())]
+        )
+        if verdict == "full":
+            raise StoreFullError(f"{max_unfinished} jobs are unfinished")
+        if verdict == "owner":
+            raise OwnerQuotaError(f"this key has {max_per_owner} unfinished jobs")
 
     def claim(self, worker: str, visibility_s: float) -> JobRecord | None:
         return self._in_group(self._claim, worker, visibility_s)

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from omniskel.service.store import JobRecord, Limits, StoreFullError
+from omniskel.service.store import JobRecord, Limits, OwnerQuotaError, StoreFullError
 from omniskel.service.store.redis import RedisStore
 from omniskel.service.store.sqlite import SqliteStore
 
@@ -60,6 +60,8 @@ def test_a_job_is_claimed_once_and_again_after_its_claim_lapses(store):
     store.enqueue(job("b"), 2, 2)
     with pytest.raises(StoreFullError):
         store.enqueue(job("c"), 2, 2)
+    with pytest.raises(OwnerQuotaError):
+        store.enqueue(job("c"), 10, 2)
     first = store.claim("w1", visibility_s=0.3)
     assert first.id == "a" and first.attempts == 1 and first.request["body"] == BODY
     assert store.keep("a", "w1", "mask") and store.get("a").stage == "mask"
