@@ -74,9 +74,12 @@ class JobService:
         self.store = store if store is not None else open_store(settings)
         self.worker = f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(4)}"
         self._running: dict[str, asyncio.Task] = {}
-        self._finished: dict[str, asyncio.Event] = {}  # set when a job this replica ran is stored (result waits)
+        # waiting fetches per job id: resolved with (job, file) when this replica stored the job, with None when
+        # the store announced that another replica did (then the waiter reads the store)
+        self._waiters: dict[str, list[asyncio.Future]] = {}
         self._wake = asyncio.Event()
         self._consumer: asyncio.Task | None = None
+        self.store_error: Exception | None = None  # the last store call's failure (None: it answered); readiness
 
     # ---- the adapters' side ---------------------------------------------------------------------------------
 
@@ -91,7 +94,7 @@ class JobService:
         s = self.settings
         per_owner = math.ceil(s.max_queue_share * s.max_jobs) if s.auth_enabled else s.max_jobs
         try:
-            await asyncio.to_thread(self.store.enqueue, job, s.max_jobs, per_owner)
+            claimed = await asyncio.to_thread(self._enqueue_and_claim, job, per_owner, self._has_slot())
         except OwnerQuotaError as exc:
             raise ServiceError(
                 errors.QUOTA_EXCEEDED, f"{exc} (its share of the queue); retry later", retry_after_s=5
@@ -103,8 +106,22 @@ class JobService:
             raise ServiceError(
                 errors.NOT_QUEUED, "the job store is unavailable; retry later", retry_after_s=5
             ) from None
-        self._wake.set()
+        if claimed is not None:
+            self._start(claimed)
+        else:
+            self._wake.set()
         return job
+
+    def _enqueue_and_claim(self, job: JobRecord, per_owner: int, has_slot: bool) -> JobRecord | None:
+        """Store the job (in a worker thread); with a free batch slot here, also claim the next job (usually this
+        one) in the same thread hop, so its generation starts without waiting for the consumer to wake."""
+        self.store.enqueue(job, self.settings.max_jobs, per_owner)
+        if not has_slot:
+            return None
+        try:
+            return self.store.claim(self.worker, self.settings.job_visibility_s)
+        except Exception:  # queued all the same: the consumer claims it once the store answers
+            return None
 
     async def get(self, job_id: str, owner: str) -> JobRecord:
         """The job, or 404 (unknown, or another key's) / 410 (its result expired)."""
@@ -126,28 +143,55 @@ class JobService:
         return job
 
     async def result(self, job_id: str, owner: str, wait_s: float = 0.0) -> MotionFile:
-        """The finished job's file; its error when it failed; 409 while it runs (after waiting up to wait_s for
-        it to finish: at once when this replica runs it, else by polling the store every IDLE_POLL_S)."""
-        job = await self.get(job_id, owner)
-        deadline = time.monotonic() + wait_s
+        """The finished job's file; its error when it failed; 409 while it runs (after waiting up to wait_s)."""
+        job, data = await self.get(job_id, owner), None
         if job.state in UNFINISHED and wait_s > 0:
-            finished = self._finished.setdefault(job_id, asyncio.Event())  # set if this replica runs it
-            try:
-                while job.state in UNFINISHED and time.monotonic() < deadline:
-                    with contextlib.suppress(TimeoutError):
-                        await asyncio.wait_for(finished.wait(), min(IDLE_POLL_S, deadline - time.monotonic()))
-                    job = await self.get(job_id, owner)
-            finally:
-                if self._finished.get(job_id) is finished:
-                    del self._finished[job_id]
+            job, data = await self._wait_finished(job, owner, wait_s)
         if job.error is not None:
             raise ServiceError.from_dict(job.error)
         if job.state != "done" or job.meta is None:
             raise ServiceError(errors.CONFLICT, f"job {job_id} is {job.state} (stage {job.stage}); poll its status_url")
-        data = await asyncio.to_thread(self.store.result, job_id)
+        if data is None:
+            data = await asyncio.to_thread(self.store.result, job_id)
         if data is None:  # dropped between the two reads
             raise ServiceError(errors.GONE, f"job {job_id} expired")
         return MotionFile(data=data, **job.meta)
+
+    async def _wait_finished(self, job: JobRecord, owner: str, wait_s: float) -> tuple[JobRecord, bytes | None]:
+        """Wait for an unfinished job. Woken at once when this replica stores it (the outcome comes along: no store
+        read) or when the store announces another replica did (Redis); else it reads the store every IDLE_POLL_S
+        (SQLite shared by several processes, an announcement lost while Redis reconnected)."""
+        deadline = time.monotonic() + wait_s
+        while job.state in UNFINISHED and (left := deadline - time.monotonic()) > 0:
+            waiter = asyncio.get_running_loop().create_future()
+            self._waiters.setdefault(job.id, []).append(waiter)
+            try:
+                outcome = await asyncio.wait_for(waiter, min(IDLE_POLL_S, left))
+            except TimeoutError:
+                outcome = None
+            finally:
+                self._forget_waiter(job.id, waiter)
+            if outcome is not None:
+                return outcome
+            job = await self.get(job.id, owner)
+        return job, None
+
+    def _forget_waiter(self, job_id: str, waiter: asyncio.Future) -> None:
+        waiters = self._waiters.get(job_id, [])
+        if waiter in waiters:
+            waiters.remove(waiter)
+        if not waiters:
+            self._waiters.pop(job_id, None)
+
+    def _announced(self, job_id: str) -> None:
+        """The store says a job finished somewhere; for a job running here the runner hands over the outcome."""
+        if job_id not in self._running:
+            self._wake_waiters(job_id, None)
+
+    def _wake_waiters(self, job_id: str, outcome: tuple[JobRecord, bytes | None] | None) -> None:
+        for waiter in self._waiters.pop(job_id, []):
+            if not waiter.done():
+                waiter.set_result(outcome)
 
     async def cancel(self, job_id: str, owner: str) -> JobRecord:
         """Cancel a queued or running job (on whichever replica runs it); a finished one is deleted."""
@@ -160,6 +204,8 @@ class JobService:
     # ---- this replica's consumer ----------------------------------------------------------------------------
 
     def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        self.store.listen(lambda job_id: loop.call_soon_threadsafe(self._announced, job_id))
         self._consumer = asyncio.create_task(self._consume(), name="job-consumer")
 
     async def _consume(self) -> None:
@@ -167,25 +213,50 @@ class JobService:
         while True:
             if time.monotonic() - last_sweep > SWEEP_EVERY_S:
                 last_sweep = time.monotonic()
-                with contextlib.suppress(Exception):  # a store hiccup must not stop the consumer
-                    dropped = await asyncio.to_thread(self.store.sweep)
-                    self.metrics.jobs_evicted.inc(dropped)
-                    counts = await asyncio.to_thread(self.store.counts)
-                    for state in JOB_STATES:
-                        self.metrics.jobs.labels(state).set(counts.get(state, 0))
+                await self._sweep()
             job = None
-            if self.engine.ready and len(self._running) < self.settings.max_batch_size:
+            if self._has_slot():
                 try:
                     job = await asyncio.to_thread(self.store.claim, self.worker, self.settings.job_visibility_s)
+                    self._store_answered(None)
                 except Exception as exc:
-                    log.error("job store: claim failed: %r", exc)
+                    self._store_answered(exc)
                     await asyncio.sleep(STORE_RETRY_S)
             if job is None:
                 self._wake.clear()
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(self._wake.wait(), IDLE_POLL_S)
                 continue
-            self._running[job.id] = asyncio.create_task(self._run(job), name=f"job-{job.id[:8]}")
+            self._start(job)
+
+    def _has_slot(self) -> bool:
+        """This replica takes another job: the engine serves and fewer than max_batch_size jobs run here."""
+        return self.engine.ready and len(self._running) < self.settings.max_batch_size
+
+    def _start(self, job: JobRecord) -> None:
+        self._running[job.id] = asyncio.create_task(self._run(job), name=f"job-{job.id[:8]}")
+
+    async def _sweep(self) -> None:
+        """Expire old results and refresh the job gauges; also this replica's look at whether the store answers
+        while no claim does (the engine is not ready, or every batch slot is taken)."""
+        try:
+            dropped = await asyncio.to_thread(self.store.sweep)
+            counts = await asyncio.to_thread(self.store.counts)
+        except Exception as exc:  # a store hiccup must not stop the consumer
+            self._store_answered(exc)
+            return
+        self._store_answered(None)
+        self.metrics.jobs_evicted.inc(dropped)
+        for state in JOB_STATES:
+            self.metrics.jobs.labels(state).set(counts.get(state, 0))
+
+    def _store_answered(self, error: Exception | None) -> None:
+        """Record whether the store's last call succeeded (readiness follows it); log only the changes."""
+        if error is not None and self.store_error is None:
+            log.error("job store unreachable: %r", error)
+        elif error is None and self.store_error is not None:
+            log.warning("job store reachable again")
+        self.store_error = error
 
     async def _run(self, job: JobRecord) -> None:
         """Run one claimed job to its stored outcome (or give it back to the queue)."""
@@ -221,9 +292,7 @@ class JobService:
             await asyncio.to_thread(self.store.finish, job, data)
         finally:
             self._running.pop(job.id, None)
-            finished = self._finished.pop(job.id, None)
-            if finished is not None:
-                finished.set()
+        self._wake_waiters(job.id, (job, data))
 
     async def _keep(self, job: JobRecord, stop: asyncio.Event) -> None:
         """Renew the claim, record the stage and notice a DELETE made on another replica, every KEEP_EVERY_S (the
