@@ -40,8 +40,10 @@ def deployment() -> dict:
 
 @pytest.fixture(scope="module")
 def server(deployment, tmp_path_factory):
-    """`omniskel serve` with the pod's env: the ConfigMap, an empty API-key Secret, ports moved to free ones
-    and the bind address to loopback (a pod binds its own IP; this test stays on 127.0.0.1)."""
+    """`omniskel serve` with the pod's env: the ConfigMap, an empty API-key Secret, ports moved to free ones,
+    the bind address to loopback (a pod binds its own IP; this test stays on 127.0.0.1) and the job store to the
+    default SQLite file: the ConfigMap names the in-cluster Redis, which is not here, and readiness follows the
+    store (tests/service/test_job_store.py and test_health.py run the Redis store on a real redis-server)."""
     bundle = tmp_path_factory.mktemp("bundle") / "tiny"
     make_random_bundle(bundle, size="tiny")
     ports = {"http": free_port(), "grpc": free_port()}
@@ -53,6 +55,8 @@ def server(deployment, tmp_path_factory):
         f"{ENV_PREFIX}HOST": "127.0.0.1",
         f"{ENV_PREFIX}HTTP_PORT": str(ports["http"]),
         f"{ENV_PREFIX}GRPC_PORT": str(ports["grpc"]),
+        f"{ENV_PREFIX}STORE": "sqlite",
+        f"{ENV_PREFIX}DATA_DIR": str(bundle.parent / "data"),
     }
     (entry, *args) = one(stage(SERVE_DOCKERFILE, "serve"), "ENTRYPOINT").value
     log = bundle.parent / "server.log"
