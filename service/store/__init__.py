@@ -16,6 +16,7 @@ Registered rigs (issue 22) will live next to the jobs: the SQLite table `rigs` a
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -88,6 +89,31 @@ class JobStore(Protocol):
         pub/sub). SQLite announces nothing: a waiting fetch on another process polls."""
 
     def close(self) -> None: ...
+
+
+class SharedCancel:
+    """`cancel` as every store means it, for the backends to inherit: an unknown or already expired job is
+    returned as it is, a finished one's result is dropped now (a tombstone stays), and an unfinished one goes to
+    the backend's `_cancel_unfinished` (queued and unclaimed: cancelled at once; else flagged for its replica)."""
+
+    def cancel(self, job_id: str) -> JobRecord | None:
+        record = self.get(job_id)
+        if record is None or record.expired_at is not None:
+            return record
+        if record.state in FINISHED:
+            self._expire(job_id, time.time())
+            return record
+        self._cancel_unfinished(job_id)
+        return self.get(job_id)
+
+    def get(self, job_id: str) -> JobRecord | None:
+        raise NotImplementedError
+
+    def _expire(self, job_id: str, now: float) -> None:
+        raise NotImplementedError
+
+    def _cancel_unfinished(self, job_id: str) -> None:
+        raise NotImplementedError
 
 
 @dataclass(frozen=True)

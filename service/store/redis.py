@@ -17,7 +17,7 @@ from typing import Any, TypeVar
 
 import redis
 
-from . import CANCELLED_ERROR, FINISHED, JobRecord, Limits, OwnerQuotaError, StoreFullError
+from . import CANCELLED_ERROR, FINISHED, JobRecord, Limits, OwnerQuotaError, SharedCancel, StoreFullError
 
 T = TypeVar("T")
 PREFIX = "omniskel:"
@@ -74,7 +74,7 @@ def _record(job_id: str, fields: dict[str, str]) -> JobRecord:
     )
 
 
-class RedisStore:
+class RedisStore(SharedCancel):
     def __init__(self, url: str, limits: Limits):
         self.limits = limits
         self.r = redis.Redis.from_url(url, decode_responses=True, socket_timeout=10, health_check_interval=30)
@@ -239,19 +239,12 @@ class RedisStore:
     def result(self, job_id: str) -> bytes | None:
         return self.raw.get(_result_key(job_id))
 
-    def cancel(self, job_id: str) -> JobRecord | None:
-        record = self.get(job_id)
-        if record is None or record.expired_at is not None:
-            return record
-        if record.state in FINISHED:
-            self._expire(job_id, time.time())
-            return record
-        fields = self.r.hmget(_job_key(job_id), "claimed_by", "entry")
-        if record.state == "queued" and fields[0] is None:
-            self._settle_cancelled(job_id, fields[1])
+    def _cancel_unfinished(self, job_id: str) -> None:
+        state, claimed_by, entry = self.r.hmget(_job_key(job_id), "state", "claimed_by", "entry")
+        if state == "queued" and claimed_by is None:
+            self._settle_cancelled(job_id, entry)
         else:
             self.r.hset(_job_key(job_id), "cancel_requested", "1")
-        return self.get(job_id)
 
     def _expire(self, job_id: str, now: float) -> None:
         """Drop one result (its size leaves the counter exactly once, whichever replica gets here first)."""

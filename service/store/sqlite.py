@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from . import CANCELLED_ERROR, FINISHED, JobRecord, Limits, OwnerQuotaError, StoreFullError
+from . import CANCELLED_ERROR, JobRecord, Limits, OwnerQuotaError, SharedCancel, StoreFullError
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
@@ -59,7 +59,7 @@ def _record(row: tuple) -> JobRecord:
     )
 
 
-class SqliteStore:
+class SqliteStore(SharedCancel):
     def __init__(self, path: Path, limits: Limits):
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
@@ -164,13 +164,7 @@ class SqliteStore:
             row = self._db.execute("SELECT result FROM jobs WHERE id = ?", (job_id,)).fetchone()
         return row[0] if row is not None else None
 
-    def cancel(self, job_id: str) -> JobRecord | None:
-        record = self.get(job_id)
-        if record is None or record.expired_at is not None:
-            return record
-        if record.state in FINISHED:
-            self._expire(job_id, time.time())
-            return record
+    def _cancel_unfinished(self, job_id: str) -> None:
         with self._lock:
             self._db.execute(
                 "UPDATE jobs SET state = 'cancelled', finished_at = ?, error = ? WHERE id = ? AND state = 'queued'"
@@ -180,7 +174,6 @@ class SqliteStore:
             self._db.execute(
                 "UPDATE jobs SET cancel_requested = 1 WHERE id = ? AND state IN ('queued', 'running')", (job_id,)
             )
-        return self.get(job_id)
 
     def _expire(self, job_id: str, now: float) -> None:
         self._write(
