@@ -247,7 +247,9 @@ def decoded_batch(frames: list[int], seed: int = 0) -> tuple[torch.Tensor, torch
 @pytest.mark.parametrize("options", [RestorationOptions(), RestorationOptions(False, 0.5)], ids=["served", "half"])
 def test_a_batch_restores_each_clip_exactly_as_it_does_alone(options):
     """The whole chain on a batch of clips of different lengths (padded, masked by their real frames) gives
-    every clip bit for bit what it gets alone: MRO, the floor shift and the pinned feet see real frames only."""
+    every clip what it gets alone: MRO, the floor shift and the pinned feet see real frames only. Bit for bit on
+    one thread; with several, float32 sums may be split differently for a batch (measured 3.7e-9 m on 2 threads),
+    so the bound is 1e-6 m, far below what padding reaching a clip would move it."""
     frames = [10, 23, 37, 60]
     features, lengths = decoded_batch(frames)
     together = restore(features, lengths, frames, options)
@@ -255,7 +257,7 @@ def test_a_batch_restores_each_clip_exactly_as_it_does_alone(options):
     moved = 0
     for k, f in enumerate(frames):
         alone = restore(features[k : k + 1, :f], lengths[k : k + 1], [f], options)[0]
-        assert torch.equal(together[k, :f], alone), k
+        torch.testing.assert_close(together[k, :f], alone, rtol=0, atol=1e-6, msg=f"clip {k}")
         bones = bone_vectors(alone).norm(dim=-1)[:, 1:]
         assert torch.allclose(bones, lengths[k, 1:].expand_as(bones), atol=1e-5)
         other = restore(
@@ -278,7 +280,7 @@ def test_foot_pinning_in_a_batch_is_each_clip_pinned_alone():
     smoothed = smooth_in_time(path, PIN_SMOOTH_FRAMES, frames)
     for k, f in enumerate(frames):
         alone = pin_feet(positions[k : k + 1, :f], features[k : k + 1, :f], lengths[k : k + 1])[0]
-        assert torch.equal(together[k, :f], alone), k
+        torch.testing.assert_close(together[k, :f], alone, rtol=0, atol=1e-6, msg=f"clip {k}")
         assert torch.equal(smoothed[k, :f], smooth_in_time(path[k : k + 1, :f], PIN_SMOOTH_FRAMES)[0]), k
     assert all(not torch.equal(together[k, :f], positions[k, :f]) for k, f in enumerate(frames))  # feet pinned
 
