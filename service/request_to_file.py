@@ -58,7 +58,7 @@ GenerateBody = create_model(
         json_schema_extra={
             "examples": [
                 {
-                    "text": "a person walks forward, turns around and sits down",
+                    "text": "a tired person walks forward",  # an action and a style the bundled model was trained on
                     "skeleton": {"preset": "default", "scale": 1.1},
                     "duration_s": 4.0,
                     "fps": 30,
