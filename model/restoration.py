@@ -107,9 +107,6 @@ def restoration_from_dict(given: dict[str, Any]) -> RestorationOptions:
         raise ValueError(f"restoration options must be a JSON object of fields: {exc}") from exc
 
 
-SERVED_ROTATION_WEIGHT = RestorationOptions().bone_weights()  # (22,) the default weights as a tensor (evaluation)
-
-
 def restore(features: torch.Tensor, lengths: torch.Tensor, frames: list[int],
             options: RestorationOptions = RestorationOptions()) -> torch.Tensor:  # fmt: skip
     """The served restoration of a batch: denormalised decoder features (B, T, 22, 21), each clip padded in time

@@ -18,7 +18,6 @@ from omniskel.model.restoration import (
     PIN_BLEND_FRAMES,
     PIN_SMOOTH_FRAMES,
     ROTATION_DIRECTION_BONES,
-    SERVED_ROTATION_WEIGHT,
     RestorationOptions,
     keep_floor_contact,
     mixed_mro,
@@ -198,14 +197,14 @@ def test_mixed_mro_blends_bone_directions_with_the_rotation_based_restoration():
 
 
 def test_served_weights_take_rotation_directions_on_the_torso_bones_only():
-    """SERVED_ROTATION_WEIGHT: the torso and girdle bones take the rotation-based directions, every limb bone
+    """The served weights (RestorationOptions()): the torso and girdle bones take the rotation-based directions, every limb bone
     keeps MRO's, and all lengths stay exact. Unknown bone names are refused."""
     torch.manual_seed(2)
     lengths = torch.from_numpy(presets()["child"].bone_lengths).float()[None]
     rest = rebuild_from_directions(torch.as_tensor(REST_DIRECTIONS).float(), lengths[0], torch.tensor([0, 0.6, 0]))
     predicted = (rest + 0.02 * torch.randn(20, 22, 3))[None]
     rotated = motion_restoration((rest + 0.05 * torch.randn(20, 22, 3))[None], lengths)
-    out = mixed_mro(predicted, lengths, bone_vectors(rotated), SERVED_ROTATION_WEIGHT)
+    out = mixed_mro(predicted, lengths, bone_vectors(rotated), RestorationOptions().bone_weights())
 
     def directions(p):
         v = bone_vectors(p)
@@ -291,7 +290,6 @@ def test_options_from_the_bundle_and_their_defaults():
     served = RestorationOptions()
     assert served.foot_pinning and set(served.rotation_weight) == set(ROTATION_DIRECTION_BONES)
     assert torch.equal(served.bone_weights(), torch.tensor([float(n in ROTATION_DIRECTION_BONES) for n in JOINT_NAMES]))
-    assert torch.equal(SERVED_ROTATION_WEIGHT, served.bone_weights())
     shipped = json.loads((DEFAULT_BUNDLE / "bundle.json").read_text())
     assert "restoration" not in shipped
     assert bundle_restoration(SimpleNamespace(manifest=shipped, model_id=shipped["model_id"])) == served

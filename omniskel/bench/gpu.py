@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from omniskel.bench.pipeline import _requests, profile_pipeline, run_pipeline_benchmark
+from omniskel.bench.pipeline import benchmark_requests, profile_pipeline, run_pipeline_benchmark
 from omniskel.model.bundle import make_random_bundle
 from omniskel.model.paths import CONFIG_DIR, DEFAULT_BUNDLE
 from omniskel.model.pipeline import GenerationResult, Pipeline, pick_device
@@ -122,7 +122,7 @@ def _synchronised_stages(pipe: Pipeline) -> Iterator[None]:
 
 def token_agreement(pipe: Pipeline, batch: int, duration_s: float) -> float:
     """Share of the first AGREEMENT_REQUESTS requests of a batch whose tokens are identical when each runs alone."""
-    requests = _requests(batch, duration_s)
+    requests = benchmark_requests(batch, duration_s)
     batched = pipe.generate(requests)
     compared = range(min(batch, AGREEMENT_REQUESTS))
     same = 0
@@ -132,12 +132,6 @@ def token_agreement(pipe: Pipeline, batch: int, duration_s: float) -> float:
             raise RuntimeError(f"benchmark request {i} failed: {alone!r} / {batched[i]!r}")
         same += bool(np.array_equal(alone.tokens, batched[i].tokens))
     return same / len(compared)
-
-
-def profile_counts(pipe: Pipeline, batch: int) -> dict[str, Any]:
-    """aten ops and host syncs per stage and per decoding step at `batch`: `bench pipeline --profile`'s figures.
-    (On a GPU every aten op is at least one kernel launch, so the op count bounds the launches from below.)"""
-    return profile_pipeline(pipe, batch_size=batch, log=None)
 
 
 def _peak_memory_mb(device: torch.device) -> float | None:
@@ -166,7 +160,7 @@ def bench_pipeline(pipe: Pipeline, plan: Plan) -> dict[str, Any]:
                     **report["batches"][size],
                     "peak_memory_mb": _peak_memory_mb(pipe.device),
                     "token_agreement_alone_vs_batched": token_agreement(pipe, size, plan.duration_s),
-                    "profile": profile_counts(pipe, size),
+                    "profile": profile_pipeline(pipe, batch_size=size, log=None),
                 }
             out["precisions"][precision] = rows
     finally:

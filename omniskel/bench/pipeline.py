@@ -72,7 +72,8 @@ def _timed_networks(pipe: Pipeline, clock: list[float]) -> Iterator[None]:
             delattr(obj, name)  # back to the class method
 
 
-def _requests(batch: int, duration_s: float) -> list[GenerationRequest]:
+def benchmark_requests(batch: int, duration_s: float) -> list[GenerationRequest]:
+    """`batch` full requests of the benchmark texts on the presets in turn, seeded 1000 + i (the same every run)."""
     skels = list(presets().values())
     return [GenerationRequest(TEXTS[i % len(TEXTS)], skels[i % len(skels)], duration_s, 1000 + i) for i in range(batch)]
 
@@ -113,7 +114,7 @@ def run_pipeline_benchmark(
     say(f"parameters: {out['parameters']}")
     say(f"{'batch':>5} " + " ".join(f"{s:>9}" for s in (*PIPELINE_STAGES, "total")) + "  req/s   glue")
     for size in batch_sizes:
-        requests = _requests(size, duration_s)
+        requests = benchmark_requests(size, duration_s)
         pipe.generate(requests)  # warm-up: allocator, kernel selection
         runs = []
         for _ in range(repeats):
@@ -190,7 +191,7 @@ def profile_pipeline(
     inside another, such as a fused encoder layer's parts, is not counted again). Host syncs = SYNC_OPS events +
     tolist() calls; a copy to the host (.cpu()) is not seen on a CPU, so outside the decoding stages they are a
     lower bound."""
-    requests = _requests(batch_size, duration_s)
+    requests = benchmark_requests(batch_size, duration_s)
     pipe.generate(requests)  # warm-up
     stages: dict[str, dict[str, int]] = {}
 
