@@ -127,6 +127,52 @@ def foot_skating_ratio(
     return _masked_mean(skate, _window_mask(mask, 2))
 
 
+STANCE_SPEED_M_S = SKATING_SPEED_M_S  # a foot whose lowest joint moves slower than this is in stance
+FLOOR_TOLERANCE_M = 0.01  # issue 23's feet bars: within 1 cm of the floor in stance, at most 1 cm below it
+SIDES = ((FOOT_JOINTS[0], FOOT_JOINTS[1]), (FOOT_JOINTS[2], FOOT_JOINTS[3]))  # (ankle, toe) of the left, right foot
+
+
+def floor_contact(positions: torch.Tensor, fps: float = FPS, mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """How the feet meet the floor (y = 0), per sequence: positions (..., T, 22, 3) → four (...,) tensors.
+
+    Per foot (its ankle and toe) and frame step t → t+1, the foot's lowest joint ℓ_t is the lower of the two at
+    t; the foot is in **stance** when ℓ_t moves slower than STANCE_SPEED_M_S horizontally, and **planted** when
+    it is in stance and lower than SKATING_HEIGHT_M (the skating metric's grounded joint that does not slide).
+
+        stance_height_p95   95th percentile of |y(ℓ_t)| over the stance steps of both feet (m; NaN: no stance)
+        stance_on_floor     share of those steps with |y(ℓ_t)| ≤ FLOOR_TOLERANCE_M
+        below_floor         the deepest any foot joint goes under the floor, max(0, −min y) (m)
+        planted_share       the less planted foot's share of planted steps (a gliding run scores 0)
+    """
+    feet = positions[..., list(FOOT_JOINTS), :]  # (..., T, 4, 3)
+    valid = torch.ones(positions.shape[:-2], dtype=torch.bool, device=positions.device) if mask is None else mask.bool()
+    steps = valid[..., 1:] & valid[..., :-1]  # (..., T−1)
+    stance_heights, stance_valid, planted_shares = [], [], []
+    for ankle, toe in SIDES:
+        pair = positions[..., [ankle, toe], :]  # (..., T, 2, 3)
+        lowest = pair[..., 1].argmin(dim=-1, keepdim=True)  # (..., T, 1) which joint is lower
+        low = pair.gather(-2, lowest[..., None].expand(*lowest.shape, 3))[..., 0, :]  # (..., T, 3) ℓ_t
+        low_next = pair[..., 1:, :, :].gather(-2, lowest[..., :-1, :, None].expand(*lowest.shape[:-2], -1, 1, 3))
+        speed = (low_next[..., 0, :] - low[..., :-1, :])[..., [0, 2]].norm(dim=-1) * fps  # (..., T−1)
+        stance = (speed < STANCE_SPEED_M_S) & steps
+        height = low[..., :-1, 1]  # (..., T−1)
+        planted = stance & (height < SKATING_HEIGHT_M)
+        stance_heights.append(height.abs())
+        stance_valid.append(stance)
+        planted_shares.append(planted.sum(-1) / steps.sum(-1).clamp_min(1))
+    heights, in_stance = torch.cat(stance_heights, -1), torch.cat(stance_valid, -1)  # (..., 2(T−1))
+    masked = heights.masked_fill(~in_stance, torch.nan)
+    count = in_stance.sum(-1)
+    on_floor = ((heights <= FLOOR_TOLERANCE_M) & in_stance).sum(-1) / count.clamp_min(1)
+    depth = feet[..., 1].masked_fill(~valid[..., None], torch.inf).amin(dim=(-2, -1))
+    return {
+        "stance_height_p95": torch.nanquantile(masked, 0.95, dim=-1),
+        "stance_on_floor": torch.where(count > 0, on_floor, torch.nan),
+        "below_floor": (-depth).clamp_min(0),
+        "planted_share": torch.minimum(*planted_shares),
+    }
+
+
 # ---- distribution metrics on evaluator embeddings ----
 
 
