@@ -118,6 +118,28 @@ def test_a_rerun_skips_finished_steps_and_resumes_the_interrupted_one(tmp_path):
     assert ran == ["tokens", "mask", "res", "length", "evaluator", "bundle"]
 
 
+def test_a_plan_with_init_from_starts_each_training_stage_from_the_bundle_and_resumes_over_it(tmp_path):
+    config = tmp_path / "continue.yaml"
+    config.write_text(TINY.read_text().replace("../", str(TINY.parent.parent) + "/") + "init_from: bundle\n")
+    plan = TrainingPlan.from_yaml(config)
+    assert plan.init_from == str(tmp_path / "bundle")  # relative to the training config, as its stage configs
+    steps = {s.name: s for s in plan_steps(plan, BVH_CORPUS, [], tmp_path, tmp_path / "run", tmp_path / "out")}
+    starts = {}
+    for name, step in steps.items():
+        argv = command(step, OMNISKEL, LAUNCHER)
+        starts[name] = argv[argv.index("--init-from") + 1] if "--init-from" in argv else None
+    bundle = tmp_path / "bundle"
+    assert starts == {"data": None, "vae": str(bundle / "vae"), "tokens": None,
+                      "mask": str(bundle / "mask_transformer.safetensors"),
+                      "res": str(bundle / "residual_transformer.safetensors"),
+                      "length": str(bundle / "length_estimator.safetensors"), "evaluator": None, "bundle": None}  # fmt: skip
+    # an interrupted stage continues its own checkpoint: --resume instead of --init-from (the two exclude each other)
+    (steps["mask"].out / "checkpoint").mkdir(parents=True)
+    (steps["mask"].out / "checkpoint" / "trainer_state.pt").write_bytes(b"")
+    argv = command(steps["mask"], OMNISKEL, LAUNCHER)
+    assert argv[-1] == "--resume" and "--init-from" not in argv
+
+
 def test_a_step_that_exits_0_without_its_last_file_stops_the_chain(tmp_path):
     steps = steps_for(tmp_path)
     assert run_chain(steps, OMNISKEL, LAUNCHER, first_node=True, execute=lambda argv, cwd: 0) == 1

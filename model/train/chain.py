@@ -49,6 +49,9 @@ FINISHED = {
     "bundle": "bundle.json",
 }
 TRAINING_STAGES = ("vae", "mask", "res", "length")  # DDP jobs with --resume, started through the launcher
+# Where a training stage's weights are in a bundle (TrainingPlan.init_from; model/bundle.py writes them)
+BUNDLE_WEIGHTS = {"vae": "vae", "mask": "mask_transformer.safetensors", "res": "residual_transformer.safetensors",
+                  "length": "length_estimator.safetensors"}  # fmt: skip
 # What a checkpoint left by an interrupted stage looks like (model/train/common.py: a save killed between its two
 # renames leaves checkpoint.old or a complete checkpoint.tmp, which the trainer puts back)
 CHECKPOINT_FILES = ("checkpoint/trainer_state.pt", "checkpoint.old/trainer_state.pt", "checkpoint.tmp/digest.json")
@@ -66,6 +69,7 @@ class TrainingPlan:
     sampling: str | None = None  # a YAML file with the bundle's default sampling options (null: the paper's)
     max_steps: dict[str, int] = field(default_factory=dict)  # per stage (vae, mask, res, length, evaluator)
     bundle_name: str = "omniskel"  # model id prefix
+    init_from: str | None = None  # a bundle whose weights start vae, mask, res and length (null: from scratch)
 
     @classmethod
     def from_yaml(cls, path: str | Path) -> TrainingPlan:
@@ -74,7 +78,7 @@ class TrainingPlan:
         unknown = sorted(set(plan.max_steps) - {*TRAINING_STAGES, "evaluator"})
         if unknown:
             raise ValueError(f"{path}: max_steps for unknown stage(s): {', '.join(unknown)}")
-        for name in ("vae", "t2m", "evaluator", "sampling"):
+        for name in ("vae", "t2m", "evaluator", "sampling", "init_from"):
             value = getattr(plan, name)
             if value is not None:
                 setattr(plan, name, str((path.parent / value).resolve()))
@@ -87,6 +91,7 @@ class Step:
     args: tuple[str, ...]  # after the program: `data build ...`, `vae ...` for a training stage
     out: Path  # the step's output folder
     cwd: Path | None = None  # data build runs in --data, so relative source paths are read from there
+    init_from: Path | None = None  # a training stage's starting weights (--init-from) when it starts afresh
 
     @property
     def finished(self) -> bool:
@@ -106,17 +111,20 @@ def plan_steps(plan: TrainingPlan, corpus: Path, sources: list[str], data: Path,
     def budget(stage: str) -> tuple[str, ...]:
         return ("--max-steps", str(plan.max_steps[stage])) if stage in plan.max_steps else ()
 
+    def start(stage: str) -> Path | None:
+        return Path(plan.init_from) / BUNDLE_WEIGHTS[stage] if plan.init_from else None
+
     source_flags = [a for s in sources for a in ("--source", s)]
     steps = [Step("data", ("data", "build", "--config", str(corpus.resolve()), *source_flags, "--out", str(dataset)),
                   dataset, cwd=data)]  # fmt: skip
     steps.append(Step("vae", ("vae", "--config", plan.vae, "--data", str(dataset), "--out", str(out / "vae"),
-                              *budget("vae")), out / "vae"))  # fmt: skip
+                              *budget("vae")), out / "vae", init_from=start("vae")))  # fmt: skip
     steps.append(Step("tokens", ("train", "tokens", "--vae", str(out / "vae" / "checkpoint"), "--data", str(dataset),
                                  "--out", str(tokens)), tokens))  # fmt: skip
     encoder = ("--text-encoder", json.dumps(plan.text_encoder)) if plan.text_encoder else ()
     for kind in ("mask", "res", "length"):
         args = (kind, "--config", plan.t2m, "--tokens", str(tokens), "--out", str(out / kind), *encoder, *budget(kind))
-        steps.append(Step(kind, args, out / kind))
+        steps.append(Step(kind, args, out / kind, init_from=start(kind)))
     steps.append(Step("evaluator", ("train", "evaluator", "--config", plan.evaluator, "--data", str(dataset),
                                     "--out", str(out), *budget("evaluator")), out / "evaluator"))  # fmt: skip
     parts = [a for kind in ("vae", "mask", "res", "length") for a in (f"--{kind}", str(out / kind / "checkpoint"))]
@@ -140,9 +148,12 @@ def runs_one_process_steps(env: Mapping[str, str], hostname: str) -> bool:
 
 
 def command(step: Step, omniskel: list[str], launcher: list[str]) -> list[str]:
-    """The step's command line: training stages through the launcher, with --resume where a checkpoint waits."""
+    """The step's command line: training stages through the launcher, with --resume where a checkpoint waits,
+    else with --init-from where the plan starts from a bundle."""
     if step.name in TRAINING_STAGES:
-        return [*launcher, *step.args, *(["--resume"] if step.interrupted else [])]
+        if step.interrupted:
+            return [*launcher, *step.args, "--resume"]
+        return [*launcher, *step.args, *(["--init-from", str(step.init_from)] if step.init_from else [])]
     return [*omniskel, *step.args]
 
 
