@@ -34,6 +34,7 @@ from .paths import EVALUATOR_ENV
 from .skeleton import presets
 
 EVAL_FEATURE_DIM = 4 + 21 * 3 + 22 * 3 + 4  # root, RIC (joints 1..21), velocities, contacts
+NO_STYLE = -1  # style id of a motion whose source has no style labels (HDM05, DeepMimic, ...): no style loss
 
 
 @dataclass
@@ -130,7 +131,8 @@ class Evaluator(nn.Module):
         style: torch.Tensor,
     ) -> dict[str, torch.Tensor]:
         """Symmetric InfoNCE where every pair of the same (content, style) group counts as a positive (their
-        captions describe the same thing), plus cross-entropy of the content and style heads."""
+        captions describe the same thing), plus cross-entropy of the content and style heads. A motion whose
+        source has no style labels has style NO_STYLE and adds nothing to the style term."""
         logits = motion_emb @ text_emb.T / self.log_temperature.exp()  # (B, B)
         positive = (group[:, None] == group[None, :]).float()
         target = positive / positive.sum(1, keepdim=True)
@@ -138,7 +140,9 @@ class Evaluator(nn.Module):
             -(target * logits.log_softmax(1)).sum(1).mean() - (target.T * logits.log_softmax(0)).sum(0).mean()
         )
         content_ce = F.cross_entropy(self.content_head(motion_emb), content)
-        style_ce = F.cross_entropy(self.style_head(motion_emb), style)
+        labelled = style != NO_STYLE
+        style_ce = (F.cross_entropy(self.style_head(motion_emb), style.clamp_min(0), reduction="none") * labelled).sum()
+        style_ce = style_ce / labelled.sum().clamp_min(1)  # mean over the labelled motions (no host sync)
         return {"loss": contrastive + 0.5 * (content_ce + style_ce), "contrastive": contrastive, "content": content_ce}
 
 
@@ -166,7 +170,8 @@ class MotionSet:
     features: list[torch.Tensor]  # each (T−1, 137)
     captions: list[list[str]]
     content: list[str]
-    style: list[str]
+    style: list[str | None]  # None: the motion's source has no style labels
+    weight: list[float]  # its source's sampling weight (the corpus config's)
 
     @staticmethod
     def load(data_dir: str | Path, split: str) -> MotionSet:
@@ -182,6 +187,7 @@ class MotionSet:
             captions=[m["captions"] for m in ds.motions],
             content=[m["content"] for m in ds.motions],
             style=[m["style"] for m in ds.motions],
+            weight=[float(m.get("weight", 1.0)) for m in ds.motions],
         )
 
 

@@ -7,7 +7,14 @@ import pytest
 import torch
 
 from omniskel.model.dataset.loader import SkeleMotion
-from omniskel.model.evaluator import EVAL_FEATURE_DIM, Evaluator, EvaluatorConfig, evaluator_features, load_evaluator
+from omniskel.model.evaluator import (
+    EVAL_FEATURE_DIM,
+    NO_STYLE,
+    Evaluator,
+    EvaluatorConfig,
+    evaluator_features,
+    load_evaluator,
+)
 from omniskel.model.text_encoder import HashTextEncoder
 from omniskel.model.train.evaluator import train_evaluator
 
@@ -57,6 +64,20 @@ def test_train_and_load(tiny_dataset, tmp_path):
     x = torch.zeros(2, 40, EVAL_FEATURE_DIM)
     emb = model.encode_motion(x, torch.tensor([40, 20]))
     assert emb.shape == (2, model.cfg.embed) and np.allclose(emb.norm(dim=-1).detach().numpy(), 1, atol=1e-5)
+
+
+def test_motions_without_a_style_label_add_nothing_to_the_style_loss():
+    """HDM05, DeepMimic and AMP clips have no style: the style head learns from the labelled motions only."""
+    torch.manual_seed(0)
+    model = Evaluator(EvaluatorConfig(text_dim=8, contents=3, styles=2, embed=16))
+    motion, text = torch.nn.functional.normalize(torch.randn(4, 16), dim=-1), torch.randn(4, 8)
+    content, group = torch.tensor([0, 1, 2, 0]), torch.arange(4)
+    unlabelled = model.loss(motion, model.text(text), group, content, torch.tensor([1, NO_STYLE, NO_STYLE, 0]))
+    labelled = torch.nn.functional.cross_entropy(model.style_head(motion[[0, 3]]), torch.tensor([1, 0]))
+    contrastive, content_ce = unlabelled["contrastive"], unlabelled["content"]
+    assert torch.allclose(unlabelled["loss"], contrastive + 0.5 * (content_ce + labelled))
+    none = model.loss(motion, model.text(text), group, content, torch.full((4,), NO_STYLE))
+    assert torch.allclose(none["loss"], none["contrastive"] + 0.5 * none["content"])  # no NaN from an empty mean
 
 
 def test_the_committed_evaluator_recognises_real_motions_on_any_skeleton(tiny_dataset):

@@ -14,7 +14,7 @@ import torch
 from safetensors.torch import save_file
 
 from ..config import read_config
-from ..evaluator import Evaluator, EvaluatorConfig, MotionSet, embed_motions, pad_batch
+from ..evaluator import NO_STYLE, Evaluator, EvaluatorConfig, MotionSet, embed_motions, pad_batch
 from ..metrics import r_precision
 from ..text_encoder import CachedTextEncoder, TextEncoder, build_text_encoder
 from .common import RunLogger, TrainConfig, init_runtime, make_optimizer, make_scheduler, seed_everything
@@ -46,7 +46,7 @@ def train_evaluator(config_path: str | Path, data_dir: str | Path, out_dir: str 
     out_dir = Path(out_dir) / EVALUATOR_DIR
     encoder = CachedTextEncoder(text_encoder or build_text_encoder(raw.get("text_encoder")))
     train, test = MotionSet.load(data_dir, "train"), MotionSet.load(data_dir, "test")
-    contents, styles = sorted(set(train.content)), sorted(set(train.style))
+    contents, styles = sorted(set(train.content)), sorted({s for s in train.style if s is not None})
     model_cfg = EvaluatorConfig(
         **{**raw.get("model", {}), "text_dim": encoder.dim, "contents": len(contents), "styles": len(styles)}
     )
@@ -55,15 +55,17 @@ def train_evaluator(config_path: str | Path, data_dir: str | Path, out_dir: str 
     model.feature_mean.copy_(stacked.mean(0))
     model.feature_std.copy_(stacked.std(0).clamp_min(1e-4))
     content_id = torch.tensor([contents.index(c) for c in train.content])
-    style_id = torch.tensor([styles.index(s) for s in train.style])
-    group = content_id * len(styles) + style_id
+    style_id = torch.tensor([NO_STYLE if s is None else styles.index(s) for s in train.style])
+    group = content_id * (len(styles) + 1) + torch.where(style_id == NO_STYLE, len(styles), style_id)
+    # motions drawn ∝ their source's weight, as the generator's training draws them (small corpora oversampled)
+    draw = np.asarray(train.weight) / np.sum(train.weight)
     optimizer = make_optimizer(model, cfg)
     scheduler = make_scheduler(optimizer, cfg)
     log = RunLogger(out_dir, rt, 0, cfg.max_steps, cfg.batch_size)
     started = time.perf_counter()
     model.train()
     for step in range(1, cfg.max_steps + 1):
-        idx = rng.choice(len(train.features), size=cfg.batch_size, replace=False)
+        idx = rng.choice(len(train.features), size=cfg.batch_size, replace=False, p=draw)
         x, frames = pad_batch([train.features[i] for i in idx])
         texts = [train.captions[i][rng.integers(len(train.captions[i]))] for i in idx]
         losses = model.loss(
