@@ -199,11 +199,11 @@ def save_vocabulary(bundle_dir: str | Path, vocabulary: Vocabulary) -> None:
 
 
 def training_captions(dataset: str | Path, splits: Iterable[str] = ("train",),
-                      text_augmentation: dict[str, Any] | None = None) -> dict[tuple[str, str], list[str]]:  # fmt: skip
+                      text_augmentation: dict[str, Any] | None = None) -> dict[tuple[str, str | None], list[str]]:  # fmt: skip
     """(action, style) → its distinct training captions: the captions of a built dataset's `splits`
     (motions.json) and, when the token models were trained with `text_augmentation` (share > 0), each label's
     paraphrase pool, drawn as the training job draws it."""
-    found: dict[tuple[str, str], set[str]] = {}
+    found: dict[tuple[str, str | None], set[str]] = {}
     for split in splits:
         for motion in json.loads((Path(dataset) / split / "motions.json").read_text()):
             found.setdefault((motion["content"], motion["style"]), set()).update(motion["captions"])
@@ -212,7 +212,8 @@ def training_captions(dataset: str | Path, splits: Iterable[str] = ("train",),
         for content, style in found:
             pool = paraphrase_pool(content, style, augmentation.get("per_label", 24), augmentation.get("seed", 0))
             found[content, style].update(pool)
-    return {label: sorted(texts) for label, texts in sorted(found.items())}
+    by_label = sorted(found.items(), key=lambda item: (item[0][0], item[0][1] or ""))  # style None: unstyled source
+    return {label: sorted(texts) for label, texts in by_label}
 
 
 def build_vocabulary(encoder: TextEncoder, captions: dict[tuple[str, str], list[str]], about: dict[str, Any],
@@ -224,7 +225,7 @@ def build_vocabulary(encoder: TextEncoder, captions: dict[tuple[str, str], list[
     embeddings = torch.cat([encoder.encode(texts[i : i + 256]) for i in range(0, len(texts), 256)])
     vocabulary = Vocabulary(
         actions=sorted({action for action, _ in labels}),
-        styles=sorted({style for _, style in labels}),
+        styles=sorted({style for _, style in labels if style is not None}),  # unstyled sources add none
         captions=texts,
         labels=labels,
         embeddings=_unit(embeddings.float()),

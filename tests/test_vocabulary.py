@@ -21,10 +21,12 @@ from omniskel.model.motion_file import motion_file
 from omniskel.model.pipeline import GenerationResult, Pipeline
 from omniskel.model.request import GenerationRequest, RequestError, Segment
 from omniskel.model.skeleton import presets
+from omniskel.model.text_encoder import HashTextEncoder
 from omniskel.model.vocabulary import (
     DEV_PROMPTS,
     HELD_OUT_PROMPTS,
     OutOfVocabularyError,
+    build_vocabulary,
     choose_threshold,
     load_vocabulary,
     prompt_sets,
@@ -94,6 +96,22 @@ def test_training_captions_are_the_splits_captions_and_the_paraphrase_pools(data
     pool = paraphrase_pool("run", "normal", 5, 3)  # what TokenData.add_paraphrases trains on
     assert len(pool) == 5 and set(augmented["run", "normal"]) == {"A person runs forward.", *pool}
     assert training_captions(dataset, ["train"], {"share": 0.0, "per_label": 5}) == plain  # no paraphrases trained
+
+
+def test_an_unstyled_source_beside_a_styled_one_gives_its_captions_and_paraphrases_but_no_style(tmp_path):
+    """A mix: Bandai's run has styles, ASE's run (and HDM05's squat) none; paraphrases come from `unstyled`."""
+    motions = [{"content": "run", "style": "normal", "captions": ["A person runs forward."]},
+               {"content": "run", "style": None, "captions": ["A person runs ahead."]},
+               {"content": "squat", "style": None, "captions": ["A person does a squat."]}]  # fmt: skip
+    (tmp_path / "train").mkdir()
+    (tmp_path / "train" / "motions.json").write_text(json.dumps(motions))
+    found = training_captions(tmp_path, ["train"], {"share": 0.5, "per_label": 4, "seed": 3})
+    assert list(found) == [("run", None), ("run", "normal"), ("squat", None)]
+    assert set(paraphrase_pool("squat", None, 4, 3)) <= set(found["squat", None])
+    dev = tmp_path / "dev.yaml"
+    dev.write_text(yaml.safe_dump({"unknown": [UNKNOWN], "known": {"squat": ["someone squats down"]}}))
+    vocabulary = build_vocabulary(HashTextEncoder(32), found, {}, prompts=[dev])
+    assert vocabulary.actions == ["run", "squat"] and vocabulary.styles == ["normal"]
 
 
 def test_choose_threshold_keeps_the_most_room_to_both_bars_in_the_middle_of_the_widest_gap():

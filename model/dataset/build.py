@@ -47,7 +47,6 @@ from .standardize import align, mirror, windows
 
 SPLITS = ("train", "val", "test", "test1")
 SPLIT_RULES = ("own", "by_clip", "train")  # the source's own split (else by clip), always by clip, all in train
-UNSTYLED = "unstyled"  # the captions.yaml style of sources without style labels
 KINDS = (*READERS, "bandai")  # Bandai's reader is split in two (parsed in the workers), the others are READERS
 UNKNOWN_LICENCE = "not stated: check the corpus's own terms before using a model trained on it"
 
@@ -158,7 +157,7 @@ def _split(source: Source, clip: Clip) -> str:
 def _captions(source: Source, clip: Clip, action: str, mirrored: bool, count: int, rng) -> list[str]:
     if clip.captions and source.captions == "own":
         return [mirror_label(c) for c in clip.captions] if mirrored else list(clip.captions)
-    return make_captions(action, clip.style or UNSTYLED, count, rng)
+    return make_captions(action, clip.style, count, rng)
 
 
 Job = tuple[Source, Clip | tuple[str, str], dict[str, Any]]  # a read clip, or a Bandai (name, BVH text) to read

@@ -41,7 +41,10 @@ def unknown_action(label: str) -> str:
     return f"performs the motion '{words or label}'"
 
 
-def make_captions(content: str, style: str, count: int, rng: np.random.Generator,
+UNSTYLED = "unstyled"  # the captions.yaml style of sources without style labels (style None)
+
+
+def make_captions(content: str, style: str | None, count: int, rng: np.random.Generator,
                   kind: str = "corpus") -> list[str]:  # fmt: skip
     """`count` distinct captions (as far as the vocabulary allows) for one labelled motion. An action without
     paraphrases takes the corpus wordings; one without any, its label's words (`unknown_action`)."""
@@ -49,7 +52,7 @@ def make_captions(content: str, style: str, count: int, rng: np.random.Generator
     actions = (
         vocab["contents"].get(content) or vocabulary("corpus")["contents"].get(content) or [unknown_action(content)]
     )
-    phrases = vocab["styles"][style]
+    phrases = vocab["styles"][style or UNSTYLED]
     captions: list[str] = []
     for _ in range(count * 10):
         template = vocab["templates"][rng.integers(len(vocab["templates"]))]
@@ -71,7 +74,7 @@ def make_captions(content: str, style: str, count: int, rng: np.random.Generator
     return captions
 
 
-def paraphrase_pool(content: str, style: str, count: int, seed: int) -> list[str]:
+def paraphrase_pool(content: str, style: str | None, count: int, seed: int) -> list[str]:
     """The training-time paraphrases of one label (configs/t2m `text_augmentation`: per_label, seed): seeded by
     the seed and the label, so the training job and a bundle's vocabulary (model/vocabulary.py) draw the same."""
     rng = np.random.default_rng([seed, zlib.crc32(f"{content}/{style}".encode())])
