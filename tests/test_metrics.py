@@ -107,6 +107,84 @@ def test_foot_skating_counts_steps_and_lift_off():
     assert metrics.foot_skating_ratio(motion, mask=mask) == 1.0
 
 
+LEFT_ANKLE, LEFT_TOE, RIGHT_ANKLE, RIGHT_TOE = FOOT_JOINTS
+
+
+def two_feet(frames: int = 21) -> torch.Tensor:
+    """(T, 22, 3) float64: only the feet matter to floor_contact; both stand still, ankle 8 cm up, toe on the
+    floor."""
+    motion = torch.zeros(frames, 22, 3, dtype=torch.float64)
+    motion[:, [LEFT_ANKLE, RIGHT_ANKLE], 1] = 0.08
+    motion[:, [LEFT_ANKLE, LEFT_TOE], 0] = 0.1  # left foot at x = +10 cm, right at x = 0
+    return motion
+
+
+def contact(motion: torch.Tensor, mask: torch.Tensor | None = None) -> dict[str, float]:
+    return {k: float(v) for k, v in metrics.floor_contact(motion, mask=mask).items()}
+
+
+def test_floor_contact_of_feet_standing_still_on_the_floor():
+    assert contact(two_feet()) == {"stance_height_p95": 0.0, "stance_on_floor": 1.0, "below_floor": 0.0,
+                                   "planted_share": 1.0}  # fmt: skip
+    raised = two_feet()
+    raised[:, list(FOOT_JOINTS), 1] += 0.03  # standing still 3 cm above the floor: stance, planted, not on it
+    c = contact(raised)
+    assert c["stance_height_p95"] == pytest.approx(0.03) and c["stance_on_floor"] == 0.0
+    assert c["planted_share"] == 1.0 and c["below_floor"] == 0.0
+    heel = two_feet()
+    heel[:, [LEFT_ANKLE, RIGHT_ANKLE], 1] = 0.005  # heels down, toes 4 cm up: the lowest joint is the ankle
+    heel[:, [LEFT_TOE, RIGHT_TOE], 1] = 0.04
+    assert contact(heel)["stance_height_p95"] == pytest.approx(0.005) and contact(heel)["stance_on_floor"] == 1.0
+
+
+def test_floor_contact_of_a_gliding_foot():
+    """A foot sliding at 1 m/s on the floor is never in stance nor planted: the less planted foot's share is 0;
+    both gliding leave no stance at all (NaN height and share on the floor)."""
+    frames = 21
+    glide = two_feet(frames)
+    glide[:, [LEFT_ANKLE, LEFT_TOE], 2] += 1.0 * torch.arange(frames, dtype=torch.float64)[:, None] / FPS
+    c = contact(glide)
+    assert c["planted_share"] == 0.0
+    assert c["stance_height_p95"] == 0.0 and c["stance_on_floor"] == 1.0  # the right foot's stance only
+    slow = two_feet(frames)  # 0.3 m/s: slower than STANCE_SPEED_M_S, so the foot is planted
+    slow[:, list(FOOT_JOINTS), 2] += 0.3 * torch.arange(frames, dtype=torch.float64)[:, None] / FPS
+    assert contact(slow)["planted_share"] == 1.0
+    both = two_feet(frames)
+    both[:, list(FOOT_JOINTS), 2] += 1.0 * torch.arange(frames, dtype=torch.float64)[:, None] / FPS
+    c = contact(both)
+    assert np.isnan(c["stance_height_p95"]) and np.isnan(c["stance_on_floor"]) and c["planted_share"] == 0.0
+    half = two_feet(frames)  # the left foot glides in the second half of the steps only
+    half[11:, [LEFT_ANKLE, LEFT_TOE], 2] += 0.05 * torch.arange(1, frames - 10, dtype=torch.float64)[:, None]
+    assert contact(half)["planted_share"] == pytest.approx(0.5)
+
+
+def test_floor_contact_of_a_foot_under_the_floor():
+    """The deepest foot joint counts, in any frame, in stance or not; a stance height is |y|, so a toe 2 cm
+    under the floor is as far from it as one 2 cm above."""
+    under = two_feet()
+    under[:, LEFT_TOE, 1] = -0.02
+    under[7, RIGHT_ANKLE, 1] = -0.035  # one frame, the right ankle (not its foot's lowest joint otherwise)
+    c = contact(under)
+    assert c["below_floor"] == pytest.approx(0.035)
+    assert c["stance_height_p95"] == pytest.approx(0.02) and c["stance_on_floor"] == pytest.approx(
+        19 / 40
+    )  # the ankle's frame too
+
+
+def test_floor_contact_counts_only_masked_in_frames():
+    """Frames outside the mask count for nothing: a dip under the floor, a glide and a batch row's padding."""
+    frames = 21
+    motion = two_feet(frames).repeat(2, 1, 1, 1)  # (2, T, 22, 3)
+    motion[0, 15:, LEFT_TOE, 1] = -0.1  # under the floor in the masked-out frames
+    motion[1, 15:, [LEFT_ANKLE, LEFT_TOE], 2] += 0.05 * torch.arange(1, frames - 14, dtype=torch.float64)[:, None]
+    mask = torch.arange(frames) < 15
+    masked = metrics.floor_contact(motion, mask=mask.expand(2, -1))
+    assert masked["below_floor"].tolist() == [0.0, 0.0]
+    assert masked["planted_share"].tolist() == [1.0, 1.0] and masked["stance_on_floor"].tolist() == [1.0, 1.0]
+    unmasked = metrics.floor_contact(motion)
+    assert unmasked["below_floor"][0] == pytest.approx(0.1) and unmasked["planted_share"][1] == pytest.approx(0.7)
+
+
 def test_fid_identical_and_shifted_gaussians():
     rng = np.random.default_rng(0)
     x = rng.normal(size=(4000, 8))
