@@ -132,7 +132,9 @@ FLOOR_TOLERANCE_M = 0.01  # issue 23's feet bars: within 1 cm of the floor in st
 SIDES = ((FOOT_JOINTS[0], FOOT_JOINTS[1]), (FOOT_JOINTS[2], FOOT_JOINTS[3]))  # (ankle, toe) of the left, right foot
 
 
-def floor_contact(positions: torch.Tensor, fps: float = FPS, mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+def floor_contact(
+    positions: torch.Tensor, fps: float = FPS, mask: torch.Tensor | None = None
+) -> dict[str, torch.Tensor]:
     """How the feet meet the floor (y = 0), per sequence: positions (..., T, 22, 3) → four (...,) tensors.
 
     Per foot (its ankle and toe) and frame step t → t+1, the foot's lowest joint ℓ_t is the lower of the two at

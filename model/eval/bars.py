@@ -1,4 +1,4 @@
-"""The quality bars (issue 7; issue 26 for timelines): pass or fail against thresholds set from the real rows, from
+"""The quality bars (issue 7; issue 26 for timelines; issue 23 for the feet): pass or fail against thresholds set from the real rows, from
 MRO's exact bones or by the issue.
 
 Each bar is {"bar", "value", "threshold", "unit", "pass"}; the report lists them last and the markdown shows
@@ -6,6 +6,7 @@ them as a table."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from .rows import AFTER_MRO
@@ -17,6 +18,10 @@ LOOP_GAP_BAR_M = 0.02  # per-joint gap between the last and the first frame afte
 SEAM_RATIO_BAR = 1.0  # seam velocity jump / 99th percentile of the clip's velocity changes
 TRAVEL_BAR_M = 0.01  # an in-place root's horizontal travel
 BONE_BAR_M = 1e-6  # MRO's exact bones: issue 7's bar on the skeleton error (mean over frames and bones)
+# Issue 23's feet bars (model/eval/feet.py measures them).
+FLOOR_BAR_M = 0.01  # stance height above or below the floor, and the deepest a foot joint may go under it
+PLANTED_SHARE_BAR = 0.25  # in a run, the share of the time the less planted foot is planted
+SKATING_BAR = 0.090
 
 
 def bar(name: str, value: float, threshold: float, passed: bool, unit: str = "") -> dict[str, Any]:
@@ -87,4 +92,29 @@ def timeline_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
         r = report["recognition_own_frames"]
         bars.append(bar(f"segment action accuracy on its own frames (no transition) ≥ alone − {RECOGNITION_BAR}",
                         r["timeline"], r["alone"] - RECOGNITION_BAR, r["difference"] >= -RECOGNITION_BAR))  # fmt: skip
+    return bars
+
+
+def feet_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
+    """Issue 23's feet bars on each action's generated clips: stance height p95 ≤ 1 cm (mean over clips); no foot
+    joint more than 1 cm under the floor (worst clip); in a run, the less planted foot planted ≥ 25 % of the
+    time (mean); skating ≤ 0.090 (mean); exact bones (skeleton error ≤ 1e-6 m, worst)."""
+    bars = []
+    for action, a in report["actions"].items():
+        g = a["generated"]
+        stance = g["stance_height_p95"]["mean"] if g["stance_height_p95"] else math.inf
+        bars += [
+            bar(f"stance height p95 ≤ 1 cm ({action}, mean)", 100 * stance, 100 * FLOOR_BAR_M, stance <= FLOOR_BAR_M,
+                "cm"),
+            bar(f"no foot joint > 1 cm under the floor ({action}, worst)", 100 * g["below_floor"]["worst"],
+                100 * FLOOR_BAR_M, g["below_floor"]["worst"] <= FLOOR_BAR_M, "cm"),
+            bar(f"skating ratio ≤ {SKATING_BAR} ({action}, mean)", g["skating_ratio"]["mean"], SKATING_BAR,
+                g["skating_ratio"]["mean"] <= SKATING_BAR),
+            bar(f"skeleton error ≤ 1e-6 m ({action}, worst)", g["skeleton_error_mm"]["worst"], 1000 * BONE_BAR_M,
+                g["skeleton_error_mm"]["worst"] <= 1000 * BONE_BAR_M, "mm"),
+        ]  # fmt: skip
+        if action == "run":
+            share = g["planted_share"]["mean"]
+            bars.append(bar(f"each foot planted ≥ {PLANTED_SHARE_BAR:.0%} of the time ({action}, mean)", share,
+                            PLANTED_SHARE_BAR, share >= PLANTED_SHARE_BAR))  # fmt: skip
     return bars

@@ -1,5 +1,5 @@
-"""`omniskel eval t2m`, `omniskel eval vae` and `omniskel eval timeline` (wired in omniskel/cli.py): arguments,
-then one report per split (a timeline report has none)."""
+"""`omniskel eval t2m`, `omniskel eval vae`, `omniskel eval timeline` and `omniskel eval feet` (wired in
+omniskel/cli.py): arguments, then one report per split (a timeline or feet report has none)."""
 
 from __future__ import annotations
 
@@ -13,10 +13,12 @@ import torch
 
 from ..bundle import DEFAULT_BUNDLE
 from ..dataset.build import SPLITS
+from ..dataset.loader import SkeleMotion
 from ..evaluator import DEFAULT_EVALUATOR
 from ..pipeline import Pipeline
 from ..restoration import RestorationOptions
-from .generation import generate_in_batches
+from .feet import eval_feet
+from .generation import generate_in_batches, pipeline_generator
 from .judge import Judge
 from .protocol import FULL, QUICK, Protocol
 from .reconstruction import eval_vae
@@ -132,5 +134,39 @@ def run_timeline(args: argparse.Namespace) -> int:
                             load_timelines(args.timelines), seeds)  # fmt: skip
     report = {"kind": "timeline", "model_id": pipeline.model_id, "timelines": args.timelines,
               "evaluator": judge.describe(), **report, "wall_s": round(time.perf_counter() - started, 1)}  # fmt: skip
+    _finish(report, args.out)
+    return 0
+
+
+def add_feet_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--bundle", default=str(DEFAULT_BUNDLE), help="model bundle directory")
+    parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
+                        help="trained evaluator directory, for the action accuracy of the generated clips")  # fmt: skip
+    parser.add_argument("--data", default="data/skelemotion",
+                        help="built dataset: its real walks and runs, and its skeleton table for the random skeletons")  # fmt: skip
+    parser.add_argument("--split", default="test", choices=SPLITS, help="split of --data read")
+    parser.add_argument("--seeds", type=int, default=4, help="generations of each prompt on each skeleton")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the seed draw and of the random skeletons")
+    parser.add_argument("--random-skeletons", type=int, default=3,
+                        help="skeletons drawn from the split's table, besides every preset")  # fmt: skip
+    parser.add_argument("--duration", type=float, default=None,
+                        help="seconds of every clip (default: the length estimator's pick, as served)")  # fmt: skip
+    parser.add_argument("--batch-size", type=int, default=16, help="requests per Pipeline.generate batch")
+    parser.add_argument("--no-foot-pinning", action="store_true", help="generate without the served foot pinning")
+    parser.add_argument("--out", required=True, help="directory for eval_feet.{md,json}")
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads (default: torch's)")
+
+
+def run_feet(args: argparse.Namespace) -> int:
+    started = time.perf_counter()
+    pipeline = Pipeline.from_bundle(args.bundle, threads=args.threads,
+                                    restoration=RestorationOptions(foot_pinning=not args.no_foot_pinning))  # fmt: skip
+    judge = Judge(args.evaluator)
+    seeds = [int(s) for s in np.random.default_rng(args.seed).integers(2**31, size=args.seeds)]
+    report = eval_feet(pipeline_generator(pipeline, args.batch_size), judge, SkeleMotion(args.data, args.split),
+                       seeds, args.random_skeletons, args.seed, args.duration)  # fmt: skip
+    report = {"kind": "feet", "model_id": pipeline.model_id, "data": args.data, "real_split": args.split,
+              "foot_pinning": not args.no_foot_pinning, "evaluator": judge.describe(), **report,
+              "wall_s": round(time.perf_counter() - started, 1)}  # fmt: skip
     _finish(report, args.out)
     return 0

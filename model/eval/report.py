@@ -45,10 +45,12 @@ def _cell(value: dict[str, float] | None, digits: int) -> str:
 
 
 def render_markdown(report: dict[str, Any]) -> str:
-    """The report as markdown tables (one per skeleton setting, or one per measure of a timeline report), then
-    the checks and the quality bars."""
+    """The report as markdown tables (one per skeleton setting, one per measure of a timeline report, one per
+    action of a feet report), then the checks and the quality bars."""
     if report["kind"] == "timeline":
         return timeline_markdown(report)
+    if report["kind"] == "feet":
+        return feet_markdown(report)
     columns = VAE_COLUMNS if report["kind"] == "vae" else T2M_COLUMNS
     title = "SR-VAE cross-skeleton reconstruction (Table 1 analogue)" if report["kind"] == "vae" else (
         "Text-to-motion generation (Table 2 analogue)")  # fmt: skip
@@ -153,6 +155,35 @@ def timeline_markdown(report: dict[str, Any]) -> str:
                   f"{r['timeline']:.3f} (difference {r['difference']:+.3f}); per action: "
                   + ", ".join(f"{a} {v['timeline']:.2f}" for a, v in r["per_action"].items()) + "."]  # fmt: skip
     lines += bars_markdown(report["bars"], "issue 26")
+    return "\n".join(lines) + "\n"
+
+
+# feet report columns: (figure, heading, scale, digits)
+FEET_COLUMNS = [("stance_height_p95", "Stance height p95 (cm)", 100, 2), ("stance_on_floor", "Stance on the floor", 1, 2),
+                ("below_floor", "Below the floor (cm)", 100, 2), ("planted_share", "Planted share", 1, 2),
+                ("skating_ratio", "Skating ratio", 1, 3), ("jitter", "Jitter (m/s³)", 1, 1)]  # fmt: skip
+
+
+def feet_markdown(report: dict[str, Any]) -> str:
+    """A feet report (model/eval/feet.py): per action, the generated clips and the real ones of each corpus,
+    each figure as mean (worst), then the bars."""
+    duration = "the length estimator's" if report["duration_s"] is None else f"{report['duration_s']} s"
+    lines = [f"# Feet on the floor (issue 23): {report['model_id']}, {LABEL}", "",
+             f"Generated on {', '.join(report['skeletons'])} × {len(report['seeds'])} seeds, duration {duration}; "
+             f"real clips: split `{report['real_split']}` of `{report['data']}`, on their source rigs. A figure is the "
+             "mean over clips (the worst clip in brackets); stance figures leave out clips that never stand still."]  # fmt: skip
+    for action, a in report["actions"].items():
+        lines += ["", f"## {action}", "", "| Motion | Clips | No stance | " + " | ".join(h for _, h, _, _ in FEET_COLUMNS)
+                  + " | Action accuracy |", "|---|---|---|" + "---|" * len(FEET_COLUMNS) + "---|"]  # fmt: skip
+        rows = {"generated": a["generated"], **{f"real {corpus}": r for corpus, r in a["real"].items()}}
+        for name, row in rows.items():
+            cells = [
+                "—" if row[k] is None else f"{scale * row[k]['mean'] + 0:.{d}f} ({scale * row[k]['worst'] + 0:.{d}f})"
+                for k, _, scale, d in FEET_COLUMNS
+            ]  # fmt: skip (+ 0: no "-0.00")
+            accuracy = f"{row['accuracy']:.3f}" if "accuracy" in row else "—"
+            lines.append(f"| {name} | {row['clips']} | {row['no_stance']} | {' | '.join(cells)} | {accuracy} |")
+    lines += bars_markdown(report["bars"], "issue 23")
     return "\n".join(lines) + "\n"
 
 
