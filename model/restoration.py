@@ -225,20 +225,32 @@ def pin_feet(positions: torch.Tensor, features: torch.Tensor, lengths: torch.Ten
     planted = planted & real[..., None]  # (B, T, 22)
     lengths = lengths.to(positions)[:, None, :, None]  # (B, 1, 22, 1)
     hip, knee, ankle, toe = (list(j) for j in zip(*LEGS))  # joint lists, one entry per leg
+    lift = (-torch.minimum(positions[:, :, ankle, 1], positions[:, :, toe, 1])).clamp_min(0)  # (B, T, 2) per foot
     ankle_target = _pinned_paths(positions[:, :, ankle], planted[:, :, ankle], blend)  # (B, T, 2, 3)
+    ankle_target[..., 1] += lift  # a foot under the floor raised until its lowest joint is on it
     ankle_target = smooth_in_time(ankle_target.reshape(batch, length, -1), smooth, frames).view(ankle_target.shape)
     new_knee, new_ankle = _two_bone_ik(positions[:, :, hip], positions[:, :, knee], positions[:, :, ankle],
                                        ankle_target, lengths[:, :, knee], lengths[:, :, ankle])  # fmt: skip
     toe_target = _pinned_paths(positions[:, :, toe] + new_ankle - positions[:, :, ankle], planted[:, :, toe], blend)
-    foot = toe_target - new_ankle
-    new_toe = new_ankle + lengths[:, :, toe] * foot / foot.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-    # a leg with nothing to hold in its clip stays exactly as it is
-    held = (planted[:, :, ankle] | planted[:, :, toe]).any(dim=1)  # (B, 2)
+    new_toe = new_ankle + _foot_above_floor(toe_target - new_ankle, new_ankle[..., 1:2], lengths[:, :, toe])
+    # a leg with nothing to hold nor to lift in its clip stays exactly as it is
+    held = (planted[:, :, ankle] | planted[:, :, toe] | ((lift > 0) & real[..., None])).any(dim=1)  # (B, 2)
     moved = knee + ankle + toe  # (6,) knees, ankles, toes; leg l is every second entry from l
     out = positions.clone()
     out[:, :, moved] = torch.where(held.repeat(1, 3)[:, None, :, None], torch.cat((new_knee, new_ankle, new_toe), 2),
                                    positions[:, :, moved])  # fmt: skip
     return out
+
+
+def _foot_above_floor(foot: torch.Tensor, ankle_height: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+    """The ankle → toe bone (..., 3) of `length` (..., 1) pointing along `foot`, except where its toe would go
+    under the floor (ankle_height (..., 1): the ankle's y): there it is turned up about the ankle, its heading
+    kept, until the toe is on the floor (or the bone points straight up, for an ankle more than a foot under)."""
+    bone = length * foot / foot.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    rise = torch.minimum(-ankle_height, length)  # the toe's height over the ankle that puts it on the floor
+    flat = bone * bone.new_tensor([1.0, 0.0, 1.0])
+    level = flat / flat.norm(dim=-1, keepdim=True).clamp_min(1e-9) * (length**2 - rise**2).clamp_min(0).sqrt()
+    return torch.where(bone[..., 1:2] < rise, level + rise * bone.new_tensor([0.0, 1.0, 0.0]), bone)
 
 
 def _pinned_paths(joints: torch.Tensor, planted: torch.Tensor, blend: int) -> torch.Tensor:

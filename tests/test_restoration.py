@@ -92,6 +92,24 @@ def test_no_contact_or_a_lifted_foot_changes_nothing():
     assert torch.equal(pin_one(lifted, features, lengths), lifted)
 
 
+def test_a_foot_under_the_floor_is_lifted_by_its_leg_alone():
+    """pin_feet with no contact at all: where the body sinks 3 cm (frames 10–19) the toes go 2 cm under the
+    floor; each leg lifts its foot back onto it (knee bent by IK, the foot turned up about the ankle), nothing
+    above the hips moves, every bone keeps its length, and frames far from the dip stay as they are."""
+    positions, features, lengths = walking_clip(30)
+    positions[10:20, :, 1] -= 0.03
+    assert float(positions[:, list(FOOT_JOINTS), 1].min()) < -0.019
+    lifted = pin_one(positions, features, lengths)
+    assert float(lifted[:, list(FOOT_JOINTS), 1].min()) > -1e-6
+    legs = [4, 5, 7, 8, 10, 11]  # knees, ankles, toes
+    others = [j for j in range(22) if j not in legs]
+    assert torch.equal(lifted[:, others], positions[:, others])
+    far = list(range(3)) + list(range(27, 30))  # more than 3σ of the smoothing from the dip
+    assert torch.allclose(lifted[far], positions[far], atol=1e-6)
+    bones = bone_vectors(lifted).norm(dim=-1)[:, 1:]
+    assert torch.allclose(bones, lengths[1:].expand_as(bones), atol=1e-5)
+
+
 def test_pinning_cuts_skating_without_adding_jerk_beyond_the_real_motions_level():
     """On the gliding clip with both feet planted throughout (12 frames: the held feet stay within the legs'
     reach), the skating ratio drops from every step to none, and the pinned legs' jerk stays small."""
