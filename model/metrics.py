@@ -132,14 +132,27 @@ FLOOR_TOLERANCE_M = 0.01  # issue 23's feet bars: within 1 cm of the floor in st
 SIDES = ((FOOT_JOINTS[0], FOOT_JOINTS[1]), (FOOT_JOINTS[2], FOOT_JOINTS[3]))  # (ankle, toe) of the left, right foot
 
 
+def lowest_foot_joints(positions: torch.Tensor, fps: float = FPS) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per foot (SIDES: its ankle and toe) and frame step t → t+1, the foot's lowest joint ℓ_t (the lower of the
+    two at t): its height y(ℓ_t) and its horizontal speed from t to t+1, each (..., T−1, 2) for positions
+    (..., T, 22, 3). What `floor_contact` measures stance by, and the served restoration too."""
+    pair = positions[..., [j for side in SIDES for j in side], :].unflatten(-2, (2, 2))  # (..., T, foot, joint, 3)
+    lowest = pair[..., 1].argmin(dim=-1, keepdim=True)  # (..., T, 2, 1) which joint of each foot is lower
+    low = pair.gather(-2, lowest[..., None].expand(*lowest.shape, 3))[..., 0, :]  # (..., T, 2, 3) ℓ_t
+    low_next = pair[..., 1:, :, :, :].gather(-2, lowest[..., :-1, :, :, None].expand(*lowest.shape[:-3], -1, 2, 1, 3))
+    speed = (low_next[..., 0, :] - low[..., :-1, :, :])[..., [0, 2]].norm(dim=-1) * fps  # (..., T−1, 2)
+    return low[..., :-1, :, 1], speed
+
+
 def floor_contact(
     positions: torch.Tensor, fps: float = FPS, mask: torch.Tensor | None = None
 ) -> dict[str, torch.Tensor]:
     """How the feet meet the floor (y = 0), per sequence: positions (..., T, 22, 3) → four (...,) tensors.
 
     Per foot (its ankle and toe) and frame step t → t+1, the foot's lowest joint ℓ_t is the lower of the two at
-    t; the foot is in **stance** when ℓ_t moves slower than STANCE_SPEED_M_S horizontally, and **planted** when
-    it is in stance and lower than SKATING_HEIGHT_M (the skating metric's grounded joint that does not slide).
+    t (`lowest_foot_joints`); the foot is in **stance** when ℓ_t moves slower than STANCE_SPEED_M_S horizontally,
+    and **planted** when it is in stance and lower than SKATING_HEIGHT_M (the skating metric's grounded joint
+    that does not slide).
 
         stance_height_p95   95th percentile of |y(ℓ_t)| over the stance steps of both feet (m; NaN: no stance)
         stance_on_floor     share of those steps with |y(ℓ_t)| ≤ FLOOR_TOLERANCE_M
@@ -149,20 +162,10 @@ def floor_contact(
     feet = positions[..., list(FOOT_JOINTS), :]  # (..., T, 4, 3)
     valid = torch.ones(positions.shape[:-2], dtype=torch.bool, device=positions.device) if mask is None else mask.bool()
     steps = valid[..., 1:] & valid[..., :-1]  # (..., T−1)
-    stance_heights, stance_valid, planted_shares = [], [], []
-    for ankle, toe in SIDES:
-        pair = positions[..., [ankle, toe], :]  # (..., T, 2, 3)
-        lowest = pair[..., 1].argmin(dim=-1, keepdim=True)  # (..., T, 1) which joint is lower
-        low = pair.gather(-2, lowest[..., None].expand(*lowest.shape, 3))[..., 0, :]  # (..., T, 3) ℓ_t
-        low_next = pair[..., 1:, :, :].gather(-2, lowest[..., :-1, :, None].expand(*lowest.shape[:-2], -1, 1, 3))
-        speed = (low_next[..., 0, :] - low[..., :-1, :])[..., [0, 2]].norm(dim=-1) * fps  # (..., T−1)
-        stance = (speed < STANCE_SPEED_M_S) & steps
-        height = low[..., :-1, 1]  # (..., T−1)
-        planted = stance & (height < SKATING_HEIGHT_M)
-        stance_heights.append(height.abs())
-        stance_valid.append(stance)
-        planted_shares.append(planted.sum(-1) / steps.sum(-1).clamp_min(1))
-    heights, in_stance = torch.cat(stance_heights, -1), torch.cat(stance_valid, -1)  # (..., 2(T−1))
+    height, speed = lowest_foot_joints(positions, fps)  # (..., T−1, 2)
+    stance = (speed < STANCE_SPEED_M_S) & steps[..., None]
+    planted_shares = (stance & (height < SKATING_HEIGHT_M)).sum(-2) / steps.sum(-1, keepdim=True).clamp_min(1)
+    heights, in_stance = height.abs().flatten(-2), stance.flatten(-2)  # (..., 2(T−1))
     masked = heights.masked_fill(~in_stance, torch.nan)
     count = in_stance.sum(-1)
     on_floor = ((heights <= FLOOR_TOLERANCE_M) & in_stance).sum(-1) / count.clamp_min(1)
@@ -171,7 +174,7 @@ def floor_contact(
         "stance_height_p95": torch.nanquantile(masked, 0.95, dim=-1),
         "stance_on_floor": torch.where(count > 0, on_floor, torch.nan),
         "below_floor": (-depth).clamp_min(0),
-        "planted_share": torch.minimum(*planted_shares),
+        "planted_share": planted_shares.amin(dim=-1),
     }
 
 

@@ -41,6 +41,7 @@ import torch
 from .config import dataclass_from_dict
 from .features import CONTACT, ROOT, ROT, canonical_offsets, positions_from_features, recover_root
 from .kinematics import ANCESTORS, bone_vectors, matrix_to_quat, quat_conj, quat_mul, quat_rotate, rot6d_to_matrix
+from .metrics import STANCE_SPEED_M_S, lowest_foot_joints
 from .mro import motion_restoration
 from .skeleton import BONE_NAMES, FOOT_JOINTS, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS
 
@@ -122,6 +123,7 @@ def restore(features: torch.Tensor, lengths: torch.Tensor, frames: list[int],
     positions = keep_floor_contact(positions, predicted, frames)
     if options.foot_pinning:
         positions = pin_feet(positions, features, lengths, frames)
+        positions = ground_feet(positions, lengths, frames)
     return positions
 
 
@@ -225,32 +227,20 @@ def pin_feet(positions: torch.Tensor, features: torch.Tensor, lengths: torch.Ten
     planted = planted & real[..., None]  # (B, T, 22)
     lengths = lengths.to(positions)[:, None, :, None]  # (B, 1, 22, 1)
     hip, knee, ankle, toe = (list(j) for j in zip(*LEGS))  # joint lists, one entry per leg
-    lift = (-torch.minimum(positions[:, :, ankle, 1], positions[:, :, toe, 1])).clamp_min(0)  # (B, T, 2) per foot
     ankle_target = _pinned_paths(positions[:, :, ankle], planted[:, :, ankle], blend)  # (B, T, 2, 3)
-    ankle_target[..., 1] += lift  # a foot under the floor raised until its lowest joint is on it
     ankle_target = smooth_in_time(ankle_target.reshape(batch, length, -1), smooth, frames).view(ankle_target.shape)
     new_knee, new_ankle = _two_bone_ik(positions[:, :, hip], positions[:, :, knee], positions[:, :, ankle],
                                        ankle_target, lengths[:, :, knee], lengths[:, :, ankle])  # fmt: skip
     toe_target = _pinned_paths(positions[:, :, toe] + new_ankle - positions[:, :, ankle], planted[:, :, toe], blend)
-    new_toe = new_ankle + _foot_above_floor(toe_target - new_ankle, new_ankle[..., 1:2], lengths[:, :, toe])
-    # a leg with nothing to hold nor to lift in its clip stays exactly as it is
-    held = (planted[:, :, ankle] | planted[:, :, toe] | ((lift > 0) & real[..., None])).any(dim=1)  # (B, 2)
+    foot = toe_target - new_ankle
+    new_toe = new_ankle + lengths[:, :, toe] * foot / foot.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    # a leg with nothing to hold in its clip stays exactly as it is
+    held = (planted[:, :, ankle] | planted[:, :, toe]).any(dim=1)  # (B, 2)
     moved = knee + ankle + toe  # (6,) knees, ankles, toes; leg l is every second entry from l
     out = positions.clone()
     out[:, :, moved] = torch.where(held.repeat(1, 3)[:, None, :, None], torch.cat((new_knee, new_ankle, new_toe), 2),
                                    positions[:, :, moved])  # fmt: skip
     return out
-
-
-def _foot_above_floor(foot: torch.Tensor, ankle_height: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
-    """The ankle → toe bone (..., 3) of `length` (..., 1) pointing along `foot`, except where its toe would go
-    under the floor (ankle_height (..., 1): the ankle's y): there it is turned up about the ankle, its heading
-    kept, until the toe is on the floor (or the bone points straight up, for an ankle more than a foot under)."""
-    bone = length * foot / foot.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-    rise = torch.minimum(-ankle_height, length)  # the toe's height over the ankle that puts it on the floor
-    flat = bone * bone.new_tensor([1.0, 0.0, 1.0])
-    level = flat / flat.norm(dim=-1, keepdim=True).clamp_min(1e-9) * (length**2 - rise**2).clamp_min(0).sqrt()
-    return torch.where(bone[..., 1:2] < rise, level + rise * bone.new_tensor([0.0, 1.0, 0.0]), bone)
 
 
 def _pinned_paths(joints: torch.Tensor, planted: torch.Tensor, blend: int) -> torch.Tensor:
@@ -328,3 +318,64 @@ def _two_bone_ik(hip: torch.Tensor, knee: torch.Tensor, ankle: torch.Tensor, tar
     along = (thigh**2 - shin**2 + d**2) / (2 * d)
     out = (thigh**2 - along**2).clamp_min(0).sqrt()
     return hip + u * along + bend * out, hip + u * d
+
+
+# ---- 4. feet on the floor: the body lowered, still feet put on the floor and moving ones kept (leg IK) ----
+
+STILL_SPEED_M_S = (0.45, 0.55)  # a foot's lowest joint goes onto the floor below the first speed, keeps its height
+# above the second (linearly between); they straddle metrics.STANCE_SPEED_M_S
+GROUNDED_HEIGHT_M = (0.10, MAX_PLANTED_HEIGHT_M)  # ... and only below the first height, never above the second
+BODY_QUANTILE = 0.9  # the body is lowered by this quantile of the clip's stance heights (see `ground_feet`)
+
+
+def ground_feet(positions: torch.Tensor, lengths: torch.Tensor, frames: list[int] | None = None) -> torch.Tensor:
+    """positions (B, T, 22, 3) after pinning, lengths (B, 22), frames: each clip's real frame count (None: all T)
+    → the body lowered by one offset per clip, then each foot standing still (its lowest joint slower than
+    STILL_SPEED_M_S[0], lower than GROUNDED_HEIGHT_M[0] above the lowered floor) put on the floor by its leg, and
+    every other foot (moving, or held up) kept at its own height (never under the floor), by two-bone IK from the
+    hip; the foot keeps its direction (turned up
+    only where its toe would go under the floor). Every bone keeps its length.
+
+    A leg bends easily to lift its foot but can hardly stretch to lower it, so the offset is the BODY_QUANTILE
+    quantile of the heights of the clip's stance steps lower than GROUNDED_HEIGHT_M[1] (metrics.lowest_foot_joints;
+    a clip that never stands still: of all its steps): the body goes down until most stance feet reach the floor, and the legs bend to keep the
+    others and every swinging foot where they were."""
+    batch, length = positions.shape[:2]
+    count = torch.tensor(frames if frames is not None else [length] * batch, device=positions.device)
+    real = torch.arange(length - 1, device=positions.device) < (count - 1)[:, None]  # (B, T−1) real steps
+    step_height, step_speed = lowest_foot_joints(positions)  # (B, T−1, 2) per step t → t+1
+    stance = (step_speed < STANCE_SPEED_M_S) & (step_height < GROUNDED_HEIGHT_M[1]) & real[..., None]
+    counted = torch.where(stance.flatten(1).any(1)[:, None, None], stance, real[..., None].expand_as(stance))
+    n = counted.flatten(1).sum(1)  # (B,) steps the offset is taken over
+    ordered = step_height.masked_fill(~counted, torch.inf).flatten(1).sort(dim=-1).values  # counted steps first
+    offset = ordered.gather(-1, (BODY_QUANTILE * (n - 1)).long().clamp_min(0)[:, None])  # (B, 1)
+    offset = torch.where(n[:, None] > 0, offset, torch.zeros_like(offset))[:, :, None]  # (B, 1, 1)
+    hip, knee, ankle, toe = (list(j) for j in zip(*LEGS))  # joint lists, one entry per leg
+    height = torch.minimum(positions[:, :, ankle, 1], positions[:, :, toe, 1])  # (B, T, 2) the lowest joint's
+    # each frame's speed: its own step, the last real frame its step in (padding never counts)
+    t = torch.arange(length, device=positions.device)
+    into = torch.minimum(t[None, :], (count - 2).clamp_min(0)[:, None]).clamp_max(max(length - 2, 0))  # (B, T)
+    speed = step_speed.gather(1, into[..., None].expand(-1, -1, 2)) if length > 1 else torch.zeros_like(height)
+    still = ((STILL_SPEED_M_S[1] - speed) / (STILL_SPEED_M_S[1] - STILL_SPEED_M_S[0])).clamp(0, 1)
+    low = ((GROUNDED_HEIGHT_M[1] - (height - offset)) / (GROUNDED_HEIGHT_M[1] - GROUNDED_HEIGHT_M[0])).clamp(0, 1)
+    grounded = still * low  # (B, T, 2): 1 puts the lowest joint on the floor, 0 keeps it where it was
+    rise = (1 - grounded) * height.clamp_min(0) - (height - offset)  # the lowest joint's move after the offset
+    lowered = positions - offset[..., None] * positions.new_tensor([0.0, 1.0, 0.0])
+    lengths = lengths.to(positions)[:, None, :, None]  # (B, 1, 22, 1)
+    target = lowered[:, :, ankle] + rise[..., None] * positions.new_tensor([0.0, 1.0, 0.0])
+    new_knee, new_ankle = _two_bone_ik(lowered[:, :, hip], lowered[:, :, knee], lowered[:, :, ankle], target,
+                                       lengths[:, :, knee], lengths[:, :, ankle])  # fmt: skip
+    foot = _foot_above_floor(lowered[:, :, toe] - lowered[:, :, ankle], new_ankle[..., 1:2], lengths[:, :, toe])
+    lowered[:, :, knee + ankle + toe] = torch.cat((new_knee, new_ankle, new_ankle + foot), 2)
+    return lowered
+
+
+def _foot_above_floor(foot: torch.Tensor, ankle_height: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+    """The ankle → toe bone (..., 3) of `length` (..., 1) pointing along `foot`, except where its toe would go
+    under the floor (ankle_height (..., 1): the ankle's y): there it is turned up about the ankle, its heading
+    kept, until the toe is on the floor (or the bone points straight up, for an ankle more than a foot under)."""
+    bone = length * foot / foot.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    rise = torch.minimum(-ankle_height, length)  # the toe's height over the ankle that puts it on the floor
+    flat = bone * bone.new_tensor([1.0, 0.0, 1.0])
+    level = flat / flat.norm(dim=-1, keepdim=True).clamp_min(1e-9) * (length**2 - rise**2).clamp_min(0).sqrt()
+    return torch.where(bone[..., 1:2] < rise, level + rise * bone.new_tensor([0.0, 1.0, 0.0]), bone)

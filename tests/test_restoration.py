@@ -19,6 +19,7 @@ from omniskel.model.restoration import (
     PIN_SMOOTH_FRAMES,
     ROTATION_DIRECTION_BONES,
     RestorationOptions,
+    ground_feet,
     keep_floor_contact,
     mixed_mro,
     pin_feet,
@@ -92,22 +93,50 @@ def test_no_contact_or_a_lifted_foot_changes_nothing():
     assert torch.equal(pin_one(lifted, features, lengths), lifted)
 
 
-def test_a_foot_under_the_floor_is_lifted_by_its_leg_alone():
-    """pin_feet with no contact at all: where the body sinks 3 cm (frames 10–19) the toes go 2 cm under the
-    floor; each leg lifts its foot back onto it (knee bent by IK, the foot turned up about the ankle), nothing
-    above the hips moves, every bone keeps its length, and frames far from the dip stay as they are."""
-    positions, features, lengths = walking_clip(30)
-    positions[10:20, :, 1] -= 0.03
-    assert float(positions[:, list(FOOT_JOINTS), 1].min()) < -0.019
-    lifted = pin_one(positions, features, lengths)
+def ground_one(positions: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+    """ground_feet on one clip (T, 22, 3), as a batch of one."""
+    return ground_feet(positions[None], lengths[None])[0]
+
+
+UP = torch.tensor([0.0, 1.0, 0.0])
+LEG_JOINTS = [4, 5, 7, 8, 10, 11]  # knees, ankles, toes: what the legs' IK moves besides the body's offset
+
+
+def test_still_feet_are_put_on_the_floor_and_moving_feet_keep_their_height():
+    """ground_feet lowers the body once per clip. Standing still 5 cm above the floor: the whole body comes down
+    5 cm, both feet on the floor. Gliding at 1 m/s 5 cm up (never still): the body comes down as much, and the
+    bent legs keep the moving feet where they were. Every bone keeps its length."""
+    standing, _, lengths = walking_clip(20, step=0.0)
+    standing = standing + 0.04 * UP  # lowest foot joint 5 cm up
+    grounded = ground_one(standing, lengths)
+    torch.testing.assert_close(grounded, standing - 0.05 * UP, rtol=0, atol=1e-5)
+    gliding, _, _ = walking_clip(20, step=0.05)
+    gliding = gliding + 0.04 * UP
+    kept = ground_one(gliding, lengths)
+    body = [j for j in range(22) if j not in LEG_JOINTS]
+    torch.testing.assert_close(kept[:, body], gliding[:, body] - 0.05 * UP, rtol=0, atol=1e-6)
+    torch.testing.assert_close(kept[:, list(FOOT_JOINTS)], gliding[:, list(FOOT_JOINTS)], rtol=0, atol=1e-5)
+    for out in (grounded, kept):
+        bones = bone_vectors(out).norm(dim=-1)[:, 1:]
+        assert torch.allclose(bones, lengths[1:].expand_as(bones), atol=1e-5)
+
+
+def test_a_foot_under_the_floor_is_lifted_and_a_raised_still_foot_stays_up():
+    """A gliding body sinking 3 cm in frames 10–19 (toes 2 cm under the floor): each leg lifts its foot back
+    onto the floor (the knee bent, the foot turned up about the ankle). Standing on the left foot with the right
+    one held still 30 cm up: the left foot goes onto the floor, the raised one is not pulled down."""
+    sinking, _, lengths = walking_clip(30, step=0.03)
+    sinking[10:20, :, 1] -= 0.03
+    assert float(sinking[:, list(FOOT_JOINTS), 1].min()) < -0.019
+    lifted = ground_one(sinking, lengths)
     assert float(lifted[:, list(FOOT_JOINTS), 1].min()) > -1e-6
-    legs = [4, 5, 7, 8, 10, 11]  # knees, ankles, toes
-    others = [j for j in range(22) if j not in legs]
-    assert torch.equal(lifted[:, others], positions[:, others])
-    far = list(range(3)) + list(range(27, 30))  # more than 3σ of the smoothing from the dip
-    assert torch.allclose(lifted[far], positions[far], atol=1e-6)
     bones = bone_vectors(lifted).norm(dim=-1)[:, 1:]
     assert torch.allclose(bones, lengths[1:].expand_as(bones), atol=1e-5)
+    one_leg, _, _ = walking_clip(20, step=0.0)  # left foot's lowest joint 1 cm up
+    one_leg[:, [5, 8, 11], 1] += 0.3  # right knee, ankle, toe raised (the IK gives the thigh its length back)
+    out = ground_one(one_leg, lengths)
+    assert float(out[:, [LEFT_ANKLE, LEFT_FOOT], 1].amin(-1).abs().max()) < 1e-5
+    torch.testing.assert_close(out[:, [8, 11], 1], one_leg[:, [8, 11], 1], rtol=0, atol=1e-5)  # where it was
 
 
 def test_pinning_cuts_skating_without_adding_jerk_beyond_the_real_motions_level():

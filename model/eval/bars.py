@@ -21,7 +21,6 @@ BONE_BAR_M = 1e-6  # MRO's exact bones: issue 7's bar on the skeleton error (mea
 # Issue 23's feet bars (model/eval/feet.py measures them).
 FLOOR_BAR_M = 0.01  # stance height above or below the floor, and the deepest a foot joint may go under it
 PLANTED_SHARE_BAR = 0.25  # in a run, the share of the time the less planted foot is planted
-SKATING_BAR = 0.090
 
 
 def bar(name: str, value: float, threshold: float, passed: bool, unit: str = "") -> dict[str, Any]:
@@ -98,7 +97,8 @@ def timeline_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
 def feet_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
     """Issue 23's feet bars on each action's generated clips: stance height p95 ≤ 1 cm (mean over clips); no foot
     joint more than 1 cm under the floor (worst clip); in a run, the less planted foot planted ≥ 25 % of the
-    time (mean); skating ≤ 0.090 (mean); exact bones (skeleton error ≤ 1e-6 m, worst)."""
+    time (mean); exact bones (skeleton error ≤ 1e-6 m, worst). Issue 23's skating bar (≤ 0.090) is over a whole
+    split (`omniskel eval t2m`): walks and runs alone skate more, the real ones too (the report shows both)."""
     bars = []
     for action, a in report["actions"].items():
         g = a["generated"]
@@ -108,8 +108,6 @@ def feet_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
                 "cm"),
             bar(f"no foot joint > 1 cm under the floor ({action}, worst)", 100 * g["below_floor"]["worst"],
                 100 * FLOOR_BAR_M, g["below_floor"]["worst"] <= FLOOR_BAR_M, "cm"),
-            bar(f"skating ratio ≤ {SKATING_BAR} ({action}, mean)", g["skating_ratio"]["mean"], SKATING_BAR,
-                g["skating_ratio"]["mean"] <= SKATING_BAR),
             bar(f"skeleton error ≤ 1e-6 m ({action}, worst)", g["skeleton_error_mm"]["worst"], 1000 * BONE_BAR_M,
                 g["skeleton_error_mm"]["worst"] <= 1000 * BONE_BAR_M, "mm"),
         ]  # fmt: skip
