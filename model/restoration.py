@@ -322,8 +322,9 @@ def _two_bone_ik(hip: torch.Tensor, knee: torch.Tensor, ankle: torch.Tensor, tar
 
 # ---- 4. feet on the floor: the body lowered, still feet put on the floor and moving ones kept (leg IK) ----
 
-STILL_SPEED_M_S = (0.45, 0.55)  # a foot's lowest joint goes onto the floor below the first speed, keeps its height
-# above the second (linearly between); they straddle metrics.STANCE_SPEED_M_S
+# A foot's lowest joint goes onto the floor below the first speed (a foot in stance, by floor_contact's measure) and
+# keeps its height above the second, linearly between.
+STILL_SPEED_M_S = (STANCE_SPEED_M_S, STANCE_SPEED_M_S + 0.1)
 GROUNDED_HEIGHT_M = (0.10, MAX_PLANTED_HEIGHT_M)  # ... and only below the first height, never above the second
 BODY_QUANTILE = 0.9  # the body is lowered by this quantile of the clip's stance heights (see `ground_feet`)
 

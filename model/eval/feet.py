@@ -40,7 +40,7 @@ WORST = {"stance_height_p95": max, "stance_on_floor": min, "below_floor": max, "
 def clip_figures(positions: np.ndarray | torch.Tensor, lengths: np.ndarray | torch.Tensor) -> dict[str, float]:
     """The figures of WORST for one clip: positions (T, 22, 3) metres at 20 fps, bone lengths (22,)."""
     p = torch.as_tensor(np.asarray(positions), dtype=torch.float64)
-    figures = {name: float(value) for name, value in floor_contact(p).items()}
+    figures = {name: float(value) + 0.0 for name, value in floor_contact(p).items()}  # + 0.0: no −0.0 depth
     figures["skating_ratio"] = float(foot_skating_ratio(p))
     figures["jitter"] = float(jitter(p))
     figures["skeleton_error_mm"] = float(skeleton_error_mm(p, torch.as_tensor(np.asarray(lengths))))

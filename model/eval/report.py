@@ -177,10 +177,8 @@ def feet_markdown(report: dict[str, Any]) -> str:
                   + " | Action accuracy |", "|---|---|---|" + "---|" * len(FEET_COLUMNS) + "---|"]  # fmt: skip
         rows = {"generated": a["generated"], **{f"real {corpus}": r for corpus, r in a["real"].items()}}
         for name, row in rows.items():
-            cells = [
-                "—" if row[k] is None else f"{scale * row[k]['mean'] + 0:.{d}f} ({scale * row[k]['worst'] + 0:.{d}f})"
-                for k, _, scale, d in FEET_COLUMNS
-            ]  # fmt: skip (+ 0: no "-0.00")
+            cells = ["—" if row[k] is None else f"{scale * row[k]['mean']:.{d}f} ({scale * row[k]['worst']:.{d}f})"
+                     for k, _, scale, d in FEET_COLUMNS]  # fmt: skip
             accuracy = f"{row['accuracy']:.3f}" if "accuracy" in row else "—"
             lines.append(f"| {name} | {row['clips']} | {row['no_stance']} | {' | '.join(cells)} | {accuracy} |")
     lines += bars_markdown(report["bars"], "issue 23")
