@@ -1,7 +1,7 @@
 """The served restoration: decoded features → joint positions on exactly the requested skeleton.
 
 What the service does after the SR-VAE decoder, for the pipeline's "restore" stage and Table 1's served row
-alike (`restore`), on a batch of clips padded in time, in three steps:
+alike (`restore`), on a batch of clips padded in time, in four steps:
 
 1. MRO with rotation-based directions (`mixed_mro`). MRO (paper Algorithm 1, `mro.motion_restoration`) on the
    positions recovered from the features, except that the bones of the torso and the two girdles
@@ -22,13 +22,30 @@ alike (`restore`), on a batch of clips padded in time, in three steps:
    path, so locomotion keeps its travel, and every bone keeps its length. A contact label on a foot higher than
    `MAX_PLANTED_HEIGHT_M` is ignored. An earlier version shifted the whole body instead; it cut skating only to
    0.58 on locomotion and, by stopping the body, turned walks into standing motions for the evaluator.
+4. Feet on the floor (`ground_feet`, with foot pinning; issue 23). After steps 2–3 the decoder's own foot heights
+   remain: on the bundled model's walks the stance feet floated (stance height p95 6.5 cm) and the toes dipped
+   up to 4.3 cm under the floor; its runs never touched it (p95 9.9 cm). The body is lowered once per clip
+   (`BODY_QUANTILE` of its stance heights: a leg bends to lift a foot but cannot stretch to lower it), each foot
+   in stance by `metrics.floor_contact`'s measure (its lowest joint slower than STANCE_SPEED_M_S) is put on the
+   floor by its leg, and every moving or raised foot is kept at its own height, never under the floor (two-bone
+   IK from the hip; the toe turned up about the ankle where it would go under). Moving feet keep their paths, so
+   skating barely moves. Measured on the bundled model (`omniskel eval feet --seeds 4`, 64 walks and 64 runs on
+   the presets and 3 random skeletons, before → after): stance height p95 walk 6.54 → 0.91 cm, run 9.88 → 0.03
+   cm; deepest foot joint under the floor (worst clip) walk 4.3 → 0.0, run 2.6 → 0.0 cm; skating walk 0.258 →
+   0.274, run 0.015 → 0.024; jitter walk 70 → 100, run 112 → 154 m/s³ (the real walks': 94, runs': 261); action
+   accuracy walk 0.86 → 1.00, run 1.00 → 1.00. On 128 Bandai `test` captions at their lengths (as `eval t2m`
+   samples them): skating 0.066 → 0.070, jitter 46.5 → 58.7 m/s³, action accuracy 0.969 → 0.992. Not met: each
+   foot of a run planted ≥ 25 % of the time (0.007 → 0.082; the real Bandai runs 0.24): the decoded run's feet
+   glide, and this step only moves them vertically. Lowering the body by the median instead of BODY_QUANTILE left
+   walks at p95 3.1 cm (stance legs cannot stretch); pulling pinned feet down along their eased contact runs, or
+   the whole body to the stance median without keeping the moving feet, raised locomotion skating to 0.34–0.55.
 
 No temporal filter on the whole body: on an earlier bundle (trained with a velocity term) a σ = 1 frame Gaussian
 took the generated jitter to half the real motions' (30.8 against 59.1 m/s³) and lowered R-precision (issue 7).
 
 Every step runs on the whole batch at once with fixed shapes: a clip's real frame count is a mask, never a crop,
 and nothing reads a device tensor on the host, so the chain runs on any device without syncs (checked on a fake
-CUDA device by tests/test_restoration.py). Each clip restores exactly as it does alone.
+CUDA device by tests/test_restoration_fake_cuda.py). Each clip restores exactly as it does alone.
 """
 
 from __future__ import annotations
@@ -59,7 +76,8 @@ class RestorationOptions:
     """How the served restoration runs. A bundle may name its own (bundle.json "restoration"; absent: these
     defaults), and the service may replace them (Settings.restoration).
 
-    foot_pinning: hold planted feet still with leg IK (step 3 of the module docstring).
+    foot_pinning: hold planted feet still and put the feet on the floor with leg IK (steps 3 and 4 of the module
+        docstring).
     rotation_weight: each bone's share w of the rotation-based direction, (1 − w)·MRO + w·rotation-based:
         {bone name: w} (bones left out: 0), or one number for every bone; each w in [0, 1].
     """
