@@ -1,7 +1,7 @@
 """The served restoration: decoded features → joint positions on exactly the requested skeleton.
 
 What the service does after the SR-VAE decoder, for the pipeline's "restore" stage and Table 1's served row
-alike (`restore`), on a batch of clips padded in time, in three steps:
+alike (`restore`), on a batch of clips padded in time, in four steps:
 
 1. MRO with rotation-based directions (`mixed_mro`). MRO (paper Algorithm 1, `mro.motion_restoration`) on the
    positions recovered from the features, except that the bones of the torso and the two girdles
@@ -22,13 +22,30 @@ alike (`restore`), on a batch of clips padded in time, in three steps:
    path, so locomotion keeps its travel, and every bone keeps its length. A contact label on a foot higher than
    `MAX_PLANTED_HEIGHT_M` is ignored. An earlier version shifted the whole body instead; it cut skating only to
    0.58 on locomotion and, by stopping the body, turned walks into standing motions for the evaluator.
+4. Feet on the floor (`ground_feet`, with foot pinning; issue 23). After steps 2–3 the decoder's own foot heights
+   remain: on the bundled model's walks the stance feet floated (stance height p95 6.5 cm) and the toes dipped
+   up to 4.3 cm under the floor; its runs never touched it (p95 9.9 cm). The body is lowered once per clip
+   (`BODY_QUANTILE` of its stance heights: a leg bends to lift a foot but cannot stretch to lower it), each foot
+   in stance by `metrics.floor_contact`'s measure (its lowest joint slower than STANCE_SPEED_M_S) is put on the
+   floor by its leg, and every moving or raised foot is kept at its own height, never under the floor (two-bone
+   IK from the hip; the toe turned up about the ankle where it would go under). Moving feet keep their paths, so
+   skating barely moves. Measured on the bundled model (`omniskel eval feet --seeds 4`, 64 walks and 64 runs on
+   the presets and 3 random skeletons, before → after): stance height p95 walk 6.54 → 0.91 cm, run 9.88 → 0.03
+   cm; deepest foot joint under the floor (worst clip) walk 4.3 → 0.0, run 2.6 → 0.0 cm; skating walk 0.258 →
+   0.274, run 0.015 → 0.024; jitter walk 70 → 100, run 112 → 154 m/s³ (the real walks': 94, runs': 261); action
+   accuracy walk 0.86 → 1.00, run 1.00 → 1.00. On 128 Bandai `test` captions at their lengths (as `eval t2m`
+   samples them): skating 0.066 → 0.070, jitter 46.5 → 58.7 m/s³, action accuracy 0.969 → 0.992. Not met: each
+   foot of a run planted ≥ 25 % of the time (0.007 → 0.082; the real Bandai runs 0.24): the decoded run's feet
+   glide, and this step only moves them vertically. Lowering the body by the median instead of BODY_QUANTILE left
+   walks at p95 3.1 cm (stance legs cannot stretch); pulling pinned feet down along their eased contact runs, or
+   the whole body to the stance median without keeping the moving feet, raised locomotion skating to 0.34–0.55.
 
 No temporal filter on the whole body: on an earlier bundle (trained with a velocity term) a σ = 1 frame Gaussian
 took the generated jitter to half the real motions' (30.8 against 59.1 m/s³) and lowered R-precision (issue 7).
 
 Every step runs on the whole batch at once with fixed shapes: a clip's real frame count is a mask, never a crop,
 and nothing reads a device tensor on the host, so the chain runs on any device without syncs (checked on a fake
-CUDA device by tests/test_restoration.py). Each clip restores exactly as it does alone.
+CUDA device by tests/test_restoration_fake_cuda.py). Each clip restores exactly as it does alone.
 """
 
 from __future__ import annotations
@@ -41,6 +58,7 @@ import torch
 from .config import dataclass_from_dict
 from .features import CONTACT, ROOT, ROT, canonical_offsets, positions_from_features, recover_root
 from .kinematics import ANCESTORS, bone_vectors, matrix_to_quat, quat_conj, quat_mul, quat_rotate, rot6d_to_matrix
+from .metrics import STANCE_SPEED_M_S, lowest_foot_joints
 from .mro import motion_restoration
 from .skeleton import BONE_NAMES, FOOT_JOINTS, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS
 
@@ -58,7 +76,8 @@ class RestorationOptions:
     """How the served restoration runs. A bundle may name its own (bundle.json "restoration"; absent: these
     defaults), and the service may replace them (Settings.restoration).
 
-    foot_pinning: hold planted feet still with leg IK (step 3 of the module docstring).
+    foot_pinning: hold planted feet still and put the feet on the floor with leg IK (steps 3 and 4 of the module
+        docstring).
     rotation_weight: each bone's share w of the rotation-based direction, (1 − w)·MRO + w·rotation-based:
         {bone name: w} (bones left out: 0), or one number for every bone; each w in [0, 1].
     """
@@ -122,6 +141,7 @@ def restore(features: torch.Tensor, lengths: torch.Tensor, frames: list[int],
     positions = keep_floor_contact(positions, predicted, frames)
     if options.foot_pinning:
         positions = pin_feet(positions, features, lengths, frames)
+        positions = ground_feet(positions, lengths, frames)
     return positions
 
 
@@ -316,3 +336,65 @@ def _two_bone_ik(hip: torch.Tensor, knee: torch.Tensor, ankle: torch.Tensor, tar
     along = (thigh**2 - shin**2 + d**2) / (2 * d)
     out = (thigh**2 - along**2).clamp_min(0).sqrt()
     return hip + u * along + bend * out, hip + u * d
+
+
+# ---- 4. feet on the floor: the body lowered, still feet put on the floor and moving ones kept (leg IK) ----
+
+# A foot's lowest joint goes onto the floor below the first speed (a foot in stance, by floor_contact's measure) and
+# keeps its height above the second, linearly between.
+STILL_SPEED_M_S = (STANCE_SPEED_M_S, STANCE_SPEED_M_S + 0.1)
+GROUNDED_HEIGHT_M = (0.10, MAX_PLANTED_HEIGHT_M)  # ... and only below the first height, never above the second
+BODY_QUANTILE = 0.9  # the body is lowered by this quantile of the clip's stance heights (see `ground_feet`)
+
+
+def ground_feet(positions: torch.Tensor, lengths: torch.Tensor, frames: list[int] | None = None) -> torch.Tensor:
+    """positions (B, T, 22, 3) after pinning, lengths (B, 22), frames: each clip's real frame count (None: all T)
+    → the body lowered by one offset per clip, then each foot standing still (its lowest joint slower than
+    STILL_SPEED_M_S[0], lower than GROUNDED_HEIGHT_M[0] above the lowered floor) put on the floor by its leg, and
+    every other foot (moving, or held up) kept at its own height (never under the floor), by two-bone IK from the
+    hip; the foot keeps its direction (turned up
+    only where its toe would go under the floor). Every bone keeps its length.
+
+    A leg bends easily to lift its foot but can hardly stretch to lower it, so the offset is the BODY_QUANTILE
+    quantile of the heights of the clip's stance steps lower than GROUNDED_HEIGHT_M[1] (metrics.lowest_foot_joints;
+    a clip that never stands still: of all its steps): the body goes down until most stance feet reach the floor, and the legs bend to keep the
+    others and every swinging foot where they were."""
+    batch, length = positions.shape[:2]
+    count = torch.tensor(frames if frames is not None else [length] * batch, device=positions.device)
+    real = torch.arange(length - 1, device=positions.device) < (count - 1)[:, None]  # (B, T−1) real steps
+    step_height, step_speed = lowest_foot_joints(positions)  # (B, T−1, 2) per step t → t+1
+    stance = (step_speed < STANCE_SPEED_M_S) & (step_height < GROUNDED_HEIGHT_M[1]) & real[..., None]
+    counted = torch.where(stance.flatten(1).any(1)[:, None, None], stance, real[..., None].expand_as(stance))
+    n = counted.flatten(1).sum(1)  # (B,) steps the offset is taken over
+    ordered = step_height.masked_fill(~counted, torch.inf).flatten(1).sort(dim=-1).values  # counted steps first
+    offset = ordered.gather(-1, (BODY_QUANTILE * (n - 1)).long().clamp_min(0)[:, None])  # (B, 1)
+    offset = torch.where(n[:, None] > 0, offset, torch.zeros_like(offset))[:, :, None]  # (B, 1, 1)
+    hip, knee, ankle, toe = (list(j) for j in zip(*LEGS))  # joint lists, one entry per leg
+    height = torch.minimum(positions[:, :, ankle, 1], positions[:, :, toe, 1])  # (B, T, 2) the lowest joint's
+    # each frame's speed: its own step, the last real frame its step in (padding never counts)
+    t = torch.arange(length, device=positions.device)
+    into = torch.minimum(t[None, :], (count - 2).clamp_min(0)[:, None]).clamp_max(max(length - 2, 0))  # (B, T)
+    speed = step_speed.gather(1, into[..., None].expand(-1, -1, 2)) if length > 1 else torch.zeros_like(height)
+    still = ((STILL_SPEED_M_S[1] - speed) / (STILL_SPEED_M_S[1] - STILL_SPEED_M_S[0])).clamp(0, 1)
+    low = ((GROUNDED_HEIGHT_M[1] - (height - offset)) / (GROUNDED_HEIGHT_M[1] - GROUNDED_HEIGHT_M[0])).clamp(0, 1)
+    grounded = still * low  # (B, T, 2): 1 puts the lowest joint on the floor, 0 keeps it where it was
+    rise = (1 - grounded) * height.clamp_min(0) - (height - offset)  # the lowest joint's move after the offset
+    lowered = positions - offset[..., None] * positions.new_tensor([0.0, 1.0, 0.0])
+    lengths = lengths.to(positions)[:, None, :, None]  # (B, 1, 22, 1)
+    target = lowered[:, :, ankle] + rise[..., None] * positions.new_tensor([0.0, 1.0, 0.0])
+    new_knee, new_ankle = _two_bone_ik(lowered[:, :, hip], lowered[:, :, knee], lowered[:, :, ankle], target,
+                                       lengths[:, :, knee], lengths[:, :, ankle])  # fmt: skip
+    foot = _foot_above_floor(lowered[:, :, toe] - lowered[:, :, ankle], new_ankle[..., 1:2], lengths[:, :, toe])
+    lowered[:, :, knee + ankle + toe] = torch.cat((new_knee, new_ankle, new_ankle + foot), 2)
+    return lowered
+
+
+def _foot_above_floor(foot: torch.Tensor, ankle_height: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+    """The ankle → toe bone (..., 3) of `length` (..., 1) pointing along `foot`, except where its toe would go
+    under the floor (ankle_height (..., 1): the ankle's y): there it is turned up about the ankle, its heading
+    kept, until the toe is on the floor (or the bone points straight up, for an ankle more than a foot under)."""
+    bone = length * foot / foot.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    rise = torch.minimum(-ankle_height, length)  # the toe's height over the ankle that puts it on the floor
+    flat = bone * bone.new_tensor([1.0, 0.0, 1.0])
+    level = flat / flat.norm(dim=-1, keepdim=True).clamp_min(1e-9) * (length**2 - rise**2).clamp_min(0).sqrt()
+    return torch.where(bone[..., 1:2] < rise, level + rise * bone.new_tensor([0.0, 1.0, 0.0]), bone)
