@@ -17,6 +17,10 @@ LOOP_GAP_BAR_M = 0.02  # per-joint gap between the last and the first frame afte
 SEAM_RATIO_BAR = 1.0  # seam velocity jump / 99th percentile of the clip's velocity changes
 TRAVEL_BAR_M = 0.01  # an in-place root's horizontal travel
 BONE_BAR_M = 1e-6  # MRO's exact bones: issue 7's bar on the skeleton error (mean over frames and bones)
+SKATING_BAR = 0.090  # issue 7's (and issue 23's) ceiling on the skating ratio
+# Issue 23 §2's bars (model/eval/sources.py measures them).
+ACTION_ACCURACY_BAR = 0.7  # a new action's accuracy from its captions and from paraphrases, presets and random
+BASELINE_LOSS_BAR = 0.05  # a current action may lose at most this much accuracy against the baseline bundle
 
 
 def bar(name: str, value: float, threshold: float, passed: bool, unit: str = "") -> dict[str, Any]:
@@ -34,8 +38,8 @@ def t2m_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
         bars += [
             bar(f"R-precision top-3 ≥ 0.9 × real ({setting})", m["top3"], 0.9 * r["top3"], m["top3"] >= 0.9 * r["top3"]),
             bar(f"FID ≤ 3 × real FID vs train ({setting})", m["fid"], 3 * r["fid"], m["fid"] <= 3 * r["fid"]),
-            bar(f"skating ratio ≤ min(real + 0.02, 0.090) ({setting})", m["skating_ratio"],
-                min(r["skating_ratio"] + 0.02, 0.090), m["skating_ratio"] <= min(r["skating_ratio"] + 0.02, 0.090)),
+            bar(f"skating ratio ≤ min(real + 0.02, {SKATING_BAR:.3f}) ({setting})", m["skating_ratio"],
+                min(r["skating_ratio"] + 0.02, SKATING_BAR), m["skating_ratio"] <= min(r["skating_ratio"] + 0.02, SKATING_BAR)),
             bar(f"jitter ≤ 1.2 × real ({setting})", m["jitter"], 1.2 * r["jitter"], m["jitter"] <= 1.2 * r["jitter"],
                 "m/s³"),
             bar(f"skeleton error ≤ 1e-6 m ({setting})", m["skeleton_error_mm"], 1e-3, m["skeleton_error_mm"] <= 1e-3,
@@ -87,4 +91,32 @@ def timeline_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
         r = report["recognition_own_frames"]
         bars.append(bar(f"segment action accuracy on its own frames (no transition) ≥ alone − {RECOGNITION_BAR}",
                         r["timeline"], r["alone"] - RECOGNITION_BAR, r["difference"] >= -RECOGNITION_BAR))  # fmt: skip
+    return bars
+
+
+def sources_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
+    """Issue 23 §2's bars: a new action (known to the evaluator) reaches ACTION_ACCURACY_BAR in every generated
+    condition; a base-corpus action with a baseline loses at most BASELINE_LOSS_BAR in any; a source's bones stay
+    exact and its skating under SKATING_BAR in every condition. Each bar shows the worst condition."""
+    bars, conditions = [], report["conditions"]
+    for source, rows in report["actions"].items():
+        for action, row in rows.items():
+            name = f"{source}/{action}" + (", train captions" if row["train_captions"] else "")
+            if row["new"] and row["known_to_evaluator"]:
+                worst = min(row["accuracy"][c] for c in conditions)
+                bars.append(bar(f"action accuracy ≥ {ACTION_ACCURACY_BAR} in every condition ({name})", worst,
+                                ACTION_ACCURACY_BAR, worst >= ACTION_ACCURACY_BAR))  # fmt: skip
+            deltas = [v for c, v in row.get("baseline_delta", {}).items() if c in conditions]
+            if deltas:
+                bars.append(bar(f"accuracy loss against the baseline ≤ {BASELINE_LOSS_BAR} in every condition "
+                                f"({name})", min(deltas), -BASELINE_LOSS_BAR, min(deltas) >= -BASELINE_LOSS_BAR))  # fmt: skip
+    for source, measured in report["sources"].items():
+        generated = [measured["rows"][c] for c in conditions]
+        error, skating = max(r["skeleton_error_mm"] for r in generated), max(r["skating_ratio"] for r in generated)
+        bars += [
+            bar(f"skeleton error ≤ 1e-6 m in every condition ({source})", error, 1000 * BONE_BAR_M,
+                error <= 1000 * BONE_BAR_M, "mm"),
+            bar(f"skating ratio ≤ {SKATING_BAR:.3f} in every condition ({source})", skating, SKATING_BAR,
+                skating <= SKATING_BAR),
+        ]  # fmt: skip
     return bars

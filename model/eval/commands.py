@@ -1,5 +1,5 @@
-"""`omniskel eval t2m`, `omniskel eval vae` and `omniskel eval timeline` (wired in omniskel/cli.py): arguments,
-then one report per split (a timeline report has none)."""
+"""`omniskel eval t2m`, `omniskel eval vae`, `omniskel eval timeline` and `omniskel eval sources` (wired in
+omniskel/cli.py): arguments, then one report per split (timeline and sources reports have none)."""
 
 from __future__ import annotations
 
@@ -21,6 +21,8 @@ from .judge import Judge
 from .protocol import FULL, QUICK, Protocol
 from .reconstruction import eval_vae
 from .report import render_markdown, write_report
+from .sources import PARAPHRASES as MIX_PARAPHRASES
+from .sources import eval_sources, load_baseline
 from .text_control import PARAPHRASES
 from .text_to_motion import eval_t2m
 from .timeline import TIMELINES, eval_timelines, load_timelines
@@ -132,5 +134,34 @@ def run_timeline(args: argparse.Namespace) -> int:
                             load_timelines(args.timelines), seeds)  # fmt: skip
     report = {"kind": "timeline", "model_id": pipeline.model_id, "timelines": args.timelines,
               "evaluator": judge.describe(), **report, "wall_s": round(time.perf_counter() - started, 1)}  # fmt: skip
+    _finish(report, args.out)
+    return 0
+
+
+def add_sources_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--bundle", default=str(DEFAULT_BUNDLE), help="model bundle directory")
+    parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR),
+                        help="trained evaluator directory; actions its content head does not know are listed, "
+                             "not counted")  # fmt: skip
+    parser.add_argument("--data", required=True, help="built dataset of several sources (`omniskel data build`)")
+    parser.add_argument("--paraphrases", default=str(MIX_PARAPHRASES),
+                        help="prompts of our own for every action of the dataset")  # fmt: skip
+    parser.add_argument("--clips-per-action", type=int, default=8,
+                        help="clips evaluated per source and action (fewer where it has fewer)")  # fmt: skip
+    parser.add_argument("--seeds", type=int, default=2, help="generations of each clip per condition")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the clip, caption, skeleton and seed draws")
+    parser.add_argument("--baseline", default=None,
+                        help="eval_sources.json of another bundle (same evaluator): per-action accuracy deltas of "
+                             "the current corpus' actions, and a bar on any loss over 0.05")  # fmt: skip
+    parser.add_argument("--out", required=True, help="directory for eval_sources.{md,json}")
+    parser.add_argument("--threads", type=int, default=None, help="CPU threads (default: torch's)")
+
+
+def run_sources(args: argparse.Namespace) -> int:
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    report = eval_sources(args.bundle, args.evaluator, args.data, paraphrases=args.paraphrases,
+                          clips_per_action=args.clips_per_action, seeds=args.seeds, seed=args.seed,
+                          threads=args.threads, baseline=load_baseline(args.baseline))  # fmt: skip
     _finish(report, args.out)
     return 0

@@ -53,9 +53,12 @@ class Judge:
         return self.model.text(self.encoder.encode(texts))
 
     @torch.no_grad()
+    def labels(self, motion_emb: torch.Tensor) -> list[str]:
+        """The content head's action of each motion embedding (N, D)."""
+        return [self.contents[int(i)] for i in self.model.content_head(motion_emb).argmax(-1)]
+
     def classify(self, motions: Sequence[tuple[torch.Tensor, torch.Tensor]]) -> list[str]:
-        logits = self.model.content_head(self.embed(motions))
-        return [self.contents[int(i)] for i in logits.argmax(-1)]
+        return self.labels(self.embed(motions))
 
     def describe(self) -> dict[str, Any]:
         return {"label": LABEL, "directory": str(self.directory), "own_quality": self.report}

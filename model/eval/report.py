@@ -49,6 +49,8 @@ def render_markdown(report: dict[str, Any]) -> str:
     the checks and the quality bars."""
     if report["kind"] == "timeline":
         return timeline_markdown(report)
+    if report["kind"] == "sources":
+        return sources_markdown(report)
     columns = VAE_COLUMNS if report["kind"] == "vae" else T2M_COLUMNS
     title = "SR-VAE cross-skeleton reconstruction (Table 1 analogue)" if report["kind"] == "vae" else (
         "Text-to-motion generation (Table 2 analogue)")  # fmt: skip
@@ -153,6 +155,64 @@ def timeline_markdown(report: dict[str, Any]) -> str:
                   f"{r['timeline']:.3f} (difference {r['difference']:+.3f}); per action: "
                   + ", ".join(f"{a} {v['timeline']:.2f}" for a, v in r["per_action"].items()) + "."]  # fmt: skip
     lines += bars_markdown(report["bars"], "issue 26")
+    return "\n".join(lines) + "\n"
+
+
+SOURCE_COLUMNS = [("top1", "Top 1↑", 1, 3), ("top2", "Top 2↑", 1, 3), ("top3", "Top 3↑", 1, 3), ("fid", "FID↓", 1, 2),
+                  ("skeleton_error_mm", "Bone error (mm)↓", 1, 4), ("jitter", "Jitter (m/s³)", 1, 1),
+                  ("skating_ratio", "Skating↓", 1, 3), ("stance_height_p95", "Stance height p95 (cm)", 100, 2),
+                  ("stance_on_floor", "Stance on floor", 1, 3), ("below_floor", "Below floor (cm)", 100, 2),
+                  ("planted_share", "Planted share", 1, 3)]  # fmt: skip
+
+
+def sources_markdown(report: dict[str, Any]) -> str:
+    """A sources report (model/eval/sources.py): one table of rows per source (real clips, then each condition),
+    one of accuracies per source and action, the bars."""
+    conditions = report["conditions"]
+    lines = [
+        f"# Per source and per action (issue 23 §2): {report['model_id']}, {LABEL}",
+        "",
+        LABEL_NOTE,
+        "",
+        f"Clips of `{report['data']}`: per source and action its `test` clips, or its `train` clips where it has no "
+        f"test clip of the action (marked *train captions*), up to {report['clips_per_action']} each; each "
+        f"generated {report['seeds']} time(s) per condition at the clip's length: its own caption or a paraphrase "
+        f"(`{report['paraphrases']}`), on a preset ({', '.join(report['presets'])}, in turn) or on one of the "
+        f"clip's random skeletons. Evaluator: `{report['evaluator']['directory']}`. R-precision in batches of "
+        "32, fewer where a source has fewer clips (a last partial batch is left out); FID against the source's "
+        "real clips of the evaluated actions and splits: from this few clips it is biased, so compare bundles at "
+        "equal settings only. Real clips are on the corpus rig.",
+        "",
+        "| Source | Motions | " + " | ".join(h for _, h, _, _ in SOURCE_COLUMNS) + " |",
+        "|---|---|" + "---|" * len(SOURCE_COLUMNS),
+    ]
+    for source, measured in report["sources"].items():
+        title = (f"{source} ({measured['clips']} clips, batch {measured['r_precision_batch']}, FID vs "
+                 f"{measured['reference_clips']})")  # fmt: skip
+        for name, row in measured["rows"].items():
+            cells = [_figure(row[k], scale, digits) for k, _, scale, digits in SOURCE_COLUMNS]
+            lines.append(f"| {title} | {name} | " + " | ".join(cells) + " |")
+    baseline = report.get("baseline")
+    lines += ["", "## Action accuracy (content head)", ""]
+    if baseline:
+        lines += [f"Δ: the worst generated condition's change against `{baseline['model_id']}` (evaluator "
+                  f"`{baseline['evaluator']}`).", ""]  # fmt: skip
+    lines += [
+        "| Source | Action | Clips | Real clips | " + " | ".join(conditions) + (" | Δ worst |" if baseline else " |"),
+        "|---|---|---|---|" + "---|" * (len(conditions) + bool(baseline)),
+    ]
+    for source, rows in report["actions"].items():
+        for action, row in rows.items():
+            accuracy = row["accuracy"]
+            cells = [_figure(accuracy[c]) for c in [*accuracy]]
+            delta = [v for c, v in row.get("baseline_delta", {}).items() if c in conditions]
+            marks = (" (new)" if row["new"] else "") + (", train captions" if row["train_captions"] else "")
+            line = f"| {source} | {action}{marks} | {row['clips']} | " + " | ".join(cells)
+            lines.append(line + (f" | {min(delta):+.2f} |" if delta else " | — |" if baseline else " |"))
+    if report["skipped_unknown_actions"]:
+        lines += ["", "Not counted (the evaluator's content head does not know the action): "
+                  + ", ".join(report["skipped_unknown_actions"]) + "."]  # fmt: skip
+    lines += bars_markdown(report["bars"], "issue 23")
     return "\n".join(lines) + "\n"
 
 

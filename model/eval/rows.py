@@ -15,6 +15,7 @@ import torch
 from ..metrics import (
     diversity,
     fid,
+    floor_contact,
     foot_skating_ratio,
     jitter,
     jitter_error,
@@ -57,6 +58,16 @@ def physical(motions: Motions) -> dict[str, float]:
         "jitter": float(np.mean([float(jitter(p)) for p, _ in motions])),
         "skating_ratio": float(np.mean([float(foot_skating_ratio(p)) for p, _ in motions])),
     }
+
+
+def floor_figures(motions: Motions) -> dict[str, float | None]:
+    """metrics.floor_contact's figures, each a mean over the clips that have it (None: none has, e.g. no stance)."""
+    per_clip = [floor_contact(p) for p, _ in motions]
+    out = {}
+    for key in per_clip[0]:
+        values = np.array([float(c[key]) for c in per_clip])
+        out[key] = float(np.nanmean(values)) if np.isfinite(values).any() else None
+    return out
 
 
 def metric_row(repeat: Repeat, motions: Motions, emb: torch.Tensor, reference_emb: torch.Tensor,
