@@ -14,9 +14,10 @@ One concern per module, in the order a report is built:
     text_to_motion   Table 2 analogue: generation on the canonical and the split's own skeletons
     text_control     paraphrased prompts of our own on several skeletons, judged by the content head
     timeline         issue 26: transition pops, exact bones, segment recognition, loop seams, in-place travel
-    bars             the quality bars (issue 7)
+    sources          issue 23: a bundle per source and per action of a mixed dataset, against a baseline bundle
+    bars             the quality bars (issues 7, 23 and 26)
     report           the report as JSON and markdown tables
-    commands         `omniskel eval t2m`, `omniskel eval vae` and `omniskel eval timeline`
+    commands         `omniskel eval t2m`, `omniskel eval vae`, `omniskel eval timeline` and `omniskel eval sources`
 
 Every distribution metric is computed with the project evaluator (model/evaluator.py) and labelled so:
 comparable within this project, not with HumanML3D papers. Metric formulas: model/metrics.py.

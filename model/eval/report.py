@@ -195,8 +195,10 @@ def sources_markdown(report: dict[str, Any]) -> str:
     baseline = report.get("baseline")
     lines += ["", "## Action accuracy (content head)", ""]
     if baseline:
+        same = baseline["evaluator"] == report["evaluator"]["directory"]
         lines += [f"Δ: the worst generated condition's change against `{baseline['model_id']}` (evaluator "
-                  f"`{baseline['evaluator']}`).", ""]  # fmt: skip
+                  f"`{baseline['evaluator']}`" + ("" if same else ", **not this report's: the deltas compare two "
+                  "evaluators**") + ").", ""]  # fmt: skip
     lines += [
         "| Source | Action | Clips | Real clips | " + " | ".join(conditions) + (" | Δ worst |" if baseline else " |"),
         "|---|---|---|---|" + "---|" * (len(conditions) + bool(baseline)),

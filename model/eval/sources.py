@@ -75,16 +75,19 @@ def select_groups(datasets: dict[str, SkeleMotion], per_action: int, rng: np.ran
 
 @dataclass
 class Item:
-    """One evaluated clip: its group, its split's dataset, and its Clip for every repeat (caption and random
-    skeleton drawn per repeat; the source sequence is the corpus rig, the real clip's)."""
+    """One evaluated clip: its group, its split's dataset, its sequence on the corpus rig (the real clip) and its
+    Clip for every repeat (caption and random skeleton drawn per repeat)."""
 
     group: Group
     ds: SkeleMotion
+    rig_sequence: int
     clips: list[Clip]  # one per repeat
 
 
 def make_items(groups: list[Group], datasets: dict[str, SkeleMotion], seeds: int, max_frames: int,
                rng: np.random.Generator) -> list[Item]:  # fmt: skip
+    """Every group's clips, from frame 0 at their own length (at most max_frames); per repeat a caption and a random
+    skeleton (one of the motion's sequences past the corpus rig's) are drawn. Clip.source is unused here."""
     items = []
     for group in groups:
         ds = datasets[group.split]
@@ -96,7 +99,7 @@ def make_items(groups: list[Group], datasets: dict[str, SkeleMotion], seeds: int
                 Clip(m, int(rng.choice(seqs[1:] or seqs)), seqs[0], 0, frames, captions[int(rng.integers(len(captions)))])
                 for _ in range(seeds)
             ]  # fmt: skip
-            items.append(Item(group, ds, clips))
+            items.append(Item(group, ds, seqs[0], clips))
     return items
 
 
@@ -130,13 +133,14 @@ def source_row(motions: Motions, emb: torch.Tensor, texts: torch.Tensor, referen
     """One source row: motions (repeat-major, len(order) per repeat) embedded as emb (N, D) against their texts
     (N, D). R-precision per repeat over the source's clips in `order` (batches of `batch`), averaged; FID of all
     of them against `reference`; physical and floor figures."""
-    n = len(order)
-    tops = [r_precision(texts[k * n + order], emb[k * n + order], 3, batch) for k in range(len(emb) // n)]
-    top = np.mean(tops, axis=0) if batch >= 2 else [None] * 3
+    n, top = len(order), [None, None, None]  # one clip: no R-precision
+    if batch >= 2:
+        tops = [r_precision(texts[k * n + order], emb[k * n + order], 3, batch) for k in range(len(emb) // n)]
+        top = [float(v) for v in np.mean(tops, axis=0)]
     return {
-        "top1": None if top[0] is None else float(top[0]),
-        "top2": None if top[1] is None else float(top[1]),
-        "top3": None if top[2] is None else float(top[2]),
+        "top1": top[0],
+        "top2": top[1],
+        "top3": top[2],
         "fid": fid(reference, emb) if min(len(emb), len(reference)) >= 2 else None,
         **physical(motions),
         **floor_figures(motions),
@@ -164,7 +168,7 @@ def eval_sources(bundle: str | Path | None, evaluator_dir: str | Path, data_dir:
     items = make_items(groups, datasets, seeds, max_frames, rng)
     requests = requests_for_conditions(items, wordings, seeds, rng)
 
-    real = [crop(item.ds, item.clips[0].source, 0, item.clips[0].frames) for item in items]  # the corpus rig
+    real = [crop(item.ds, item.rig_sequence, 0, item.clips[0].frames) for item in items]
     motions = {REAL: real}
     for condition, batch in requests.items():
         motions[condition] = as_motions(generator(batch), batch)
