@@ -152,7 +152,7 @@ def add_sources_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the clip, caption, skeleton and seed draws")
     parser.add_argument("--baseline", default=None,
                         help="eval_sources.json of another bundle (same evaluator): per-action accuracy deltas of "
-                             "the current corpus' actions, and a bar on any loss over 0.05")  # fmt: skip
+                             "the Bandai actions (the current bundle's), and a bar on any loss over 0.05")  # fmt: skip
     parser.add_argument("--out", required=True, help="directory for eval_sources.{md,json}")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads (default: torch's)")
 

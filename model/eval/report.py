@@ -175,7 +175,8 @@ def sources_markdown(report: dict[str, Any]) -> str:
         LABEL_NOTE,
         "",
         f"Clips of `{report['data']}`: per source and action its `test` clips, or its `train` clips where it has no "
-        f"test clip of the action (marked *train captions*), up to {report['clips_per_action']} each; each "
+        f"test clip of the action (marked *train captions*; an action with neither, e.g. one only in `test1`, is "
+        f"left out), up to {report['clips_per_action']} each; each "
         f"generated {report['seeds']} time(s) per condition at the clip's length: its own caption or a paraphrase "
         f"(`{report['paraphrases']}`), on a preset ({', '.join(report['presets'])}, in turn) or on one of the "
         f"clip's random skeletons. Evaluator: `{report['evaluator']['directory']}`. R-precision in batches of "
