@@ -119,6 +119,7 @@ def feet_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
             share = g["planted_share"]["mean"]
             bars.append(bar(f"each foot planted ≥ {PLANTED_SHARE_BAR:.0%} of the time ({action}, mean)", share,
                             PLANTED_SHARE_BAR, share >= PLANTED_SHARE_BAR))  # fmt: skip
+    return bars
 
 
 def sources_bars(report: dict[str, Any]) -> list[dict[str, Any]]:

@@ -171,6 +171,8 @@ def run_feet(args: argparse.Namespace) -> int:
     report = {"kind": "feet", "model_id": pipeline.model_id, "data": args.data, "real_split": args.split,
               "foot_pinning": not args.no_foot_pinning, "evaluator": judge.describe(), **report,
               "wall_s": round(time.perf_counter() - started, 1)}  # fmt: skip
+    _finish(report, args.out)
+    return 0
 
 
 def add_sources_arguments(parser: argparse.ArgumentParser) -> None:

@@ -183,6 +183,8 @@ def feet_markdown(report: dict[str, Any]) -> str:
                      for k, _, scale, d in FEET_COLUMNS]  # fmt: skip
             accuracy = f"{row['accuracy']:.3f}" if "accuracy" in row else "—"
             lines.append(f"| {name} | {row['clips']} | {row['no_stance']} | {' | '.join(cells)} | {accuracy} |")
+    lines += bars_markdown(report["bars"], "issue 23")
+    return "\n".join(lines) + "\n"
 
 
 SOURCE_COLUMNS = [("top1", "Top 1↑", 1, 3), ("top2", "Top 2↑", 1, 3), ("top3", "Top 3↑", 1, 3), ("fid", "FID↓", 1, 2),
