@@ -1,7 +1,7 @@
 """The served restoration: decoded features → joint positions on exactly the requested skeleton.
 
 What the service does after the SR-VAE decoder, for the pipeline's "restore" stage and Table 1's served row
-alike (`restore`), on a batch of clips padded in time, in four steps:
+alike (`restore`), on a batch of clips padded in time, in five steps:
 
 1. MRO with rotation-based directions (`mixed_mro`). MRO (paper Algorithm 1, `mro.motion_restoration`) on the
    positions recovered from the features, except that the bones of the torso and the two girdles
@@ -34,11 +34,27 @@ alike (`restore`), on a batch of clips padded in time, in four steps:
    cm; deepest foot joint under the floor (worst clip) walk 4.3 → 0.0, run 2.6 → 0.0 cm; skating walk 0.258 →
    0.274, run 0.015 → 0.024; jitter walk 70 → 100, run 112 → 154 m/s³ (the real walks': 94, runs': 261); action
    accuracy walk 0.86 → 1.00, run 1.00 → 1.00. On 128 Bandai `test` captions at their lengths (as `eval t2m`
-   samples them): skating 0.066 → 0.070, jitter 46.5 → 58.7 m/s³, action accuracy 0.969 → 0.992. Not met: each
-   foot of a run planted ≥ 25 % of the time (0.007 → 0.082; the real Bandai runs 0.24): the decoded run's feet
-   glide, and this step only moves them vertically. Lowering the body by the median instead of BODY_QUANTILE left
-   walks at p95 3.1 cm (stance legs cannot stretch); pulling pinned feet down along their eased contact runs, or
-   the whole body to the stance median without keeping the moving feet, raised locomotion skating to 0.34–0.55.
+   samples them): skating 0.066 → 0.070, jitter 46.5 → 58.7 m/s³, action accuracy 0.969 → 0.992. It left each
+   foot of a run planted only 0.082 of the time (0.007 before; the real Bandai runs 0.24): the decoded run's feet
+   glide, and this step only moves them vertically (step 5 plants them). Lowering the body by the median instead
+   of BODY_QUANTILE left walks at p95 3.1 cm (stance legs cannot stretch); pulling pinned feet down along their
+   eased contact runs, or the whole body to the stance median without keeping the moving feet, raised locomotion
+   skating to 0.34–0.55.
+5. Strides planted (`plant_strides`, with foot pinning; issue 23). The decoder's contact label rarely fires in
+   runs, so step 3 holds nothing there: the feet slow down once a stride (to 1–2 m/s, 10–15 cm up) but never
+   stop. The stance is taken from the foot's own motion instead: at the slowest frame of its lowest joint within
+   ±STRIDE_WINDOW_FRAMES (lower than MAX_PLANTED_HEIGHT_M, and not where the foot already stands planted, so
+   walks' pinned stances stay as they are), the foot is held at that pose lowered onto the floor for up to
+   STRIDE_HOLD_FRAMES frames either side, as long as its leg reaches it with the knee short of straight
+   (MAX_REACH), eased to and from its own path (the vertical ease shorter, so it does not come down moving), by
+   two-bone IK from the hip as in step 3. Held feet really stand still: floor_contact measures them. Measured on
+   the bundled model (`omniskel eval feet --seeds 4`, before → after): each foot of a run planted 0.082 → 0.316 of
+   the time (worst clip 0.00 → 0.18; real runs: Bandai 0.24, HDM05 0.18); stance height p95 walk 0.91 → 0.80,
+   run 0.03 → 0.04 cm; nothing under the floor; skating walk 0.274 → 0.287 (real 0.292), run 0.024 → 0.137 (real
+   0.103); jitter walk 100 → 105, run 154 → 209 m/s³ (real 94, 261); action accuracy 1.00 → 1.00 both. On the
+   128 Bandai `test` captions: skating 0.070 → 0.083, jitter 58.7 → 67.1 m/s³ (bar 1.2 × real 59.4 = 71.3),
+   action accuracy 0.992 → 0.992. Without smoothing the eased offsets the jitter rose to 78 (the constants' comment
+   has the variants).
 
 No temporal filter on the whole body: on an earlier bundle (trained with a velocity term) a σ = 1 frame Gaussian
 took the generated jitter to half the real motions' (30.8 against 59.1 m/s³) and lowered R-precision (issue 7).
@@ -76,8 +92,8 @@ class RestorationOptions:
     """How the served restoration runs. A bundle may name its own (bundle.json "restoration"; absent: these
     defaults), and the service may replace them (Settings.restoration).
 
-    foot_pinning: hold planted feet still and put the feet on the floor with leg IK (steps 3 and 4 of the module
-        docstring).
+    foot_pinning: hold planted feet still, put the feet on the floor and plant gliding ones with leg IK (steps
+        3–5 of the module docstring).
     rotation_weight: each bone's share w of the rotation-based direction, (1 − w)·MRO + w·rotation-based:
         {bone name: w} (bones left out: 0), or one number for every bone; each w in [0, 1].
     """

@@ -12,17 +12,20 @@ from omniskel.model.bundle import DEFAULT_BUNDLE, BundleError
 from omniskel.model.dataset.loader import SkeleMotion
 from omniskel.model.features import CONTACT, motion_features, positions_from_features
 from omniskel.model.kinematics import bone_vectors, rebuild_from_directions
+from omniskel.model.metrics import floor_contact, lowest_foot_joints
 from omniskel.model.mro import motion_restoration, rotation_restoration
 from omniskel.model.pipeline import bundle_restoration
 from omniskel.model.restoration import (
     PIN_BLEND_FRAMES,
     PIN_SMOOTH_FRAMES,
     ROTATION_DIRECTION_BONES,
+    STRIDE_HOLD_FRAMES,
     RestorationOptions,
     ground_feet,
     keep_floor_contact,
     mixed_mro,
     pin_feet,
+    plant_strides,
     restoration_from_dict,
     restore,
     rotation_bone_vectors,
@@ -149,6 +152,63 @@ def test_pinning_cuts_skating_without_adding_jerk_beyond_the_real_motions_level(
     pinned = pin_one(positions, features, lengths)
     assert float(foot_skating_ratio(positions)) == 1.0 and float(foot_skating_ratio(pinned)) == 0.0
     assert float(jitter(pinned)) < 5.0  # m/s³; real motions average ~59
+
+
+def gliding_run(frames: int = 48, knee_forward: float = 0.6) -> tuple[torch.Tensor, torch.Tensor]:
+    """The default skeleton, knees well bent, its feet 4 cm above the floor, gliding +z at 2 ± 1 m/s (slowest at
+    frames 6, 18, 30, 42): its feet slow down but never stop (a decoded run's). Returns (positions, lengths)."""
+    lengths = torch.from_numpy(presets()["default"].bone_lengths).float()
+    directions = torch.as_tensor(REST_DIRECTIONS).float().clone()
+    for knee, ankle in ((4, 7), (5, 8)):
+        directions[knee] = torch.nn.functional.normalize(torch.tensor([0.0, -1.0, knee_forward]), dim=0)
+        directions[ankle] = torch.nn.functional.normalize(torch.tensor([0.0, -1.0, -knee_forward]), dim=0)
+    pose = rebuild_from_directions(directions, lengths, torch.zeros(3))
+    pose[:, 1] -= pose[list(FOOT_JOINTS), 1].min() - 0.04
+    speed = 2.0 - torch.cos(2 * torch.pi * (torch.arange(frames) - 6) / 12)  # m/s, 1 at its slowest
+    travel = torch.cat((torch.zeros(1), torch.cumsum(speed[:-1], 0) / 20))
+    return pose + travel[:, None, None] * torch.tensor([0.0, 0.0, 1.0]), lengths
+
+
+def test_a_gliding_foot_is_planted_at_its_slowest_by_the_leg_alone():
+    """plant_strides: the feet of a gliding body (never slower than 1 m/s, 4 cm up: never planted) are held still
+    on the floor around each slowest frame, for several steps, by floor_contact's own measure; only the legs
+    below the hips move, every bone keeps its length and no foot joint goes under the floor."""
+    positions, lengths = gliding_run()
+    assert float(floor_contact(positions)["planted_share"]) == 0.0
+    planted = plant_strides(positions[None], lengths[None])[0]
+    height, speed = lowest_foot_joints(planted)  # (T−1, 2)
+    still = (speed < 1e-3) & (height.abs() < 1e-5)  # held: not merely slower than floor_contact's 0.5 m/s
+    for slowest in (6, 18, 30, 42):  # every speed minimum, both feet: held STRIDE_HOLD_FRAMES either side
+        assert bool(still[slowest - STRIDE_HOLD_FRAMES : slowest + STRIDE_HOLD_FRAMES].all()), slowest
+    assert float(floor_contact(planted)["planted_share"]) == pytest.approx(24 / 47)  # 4 holds of 6 steps
+    others = [j for j in range(22) if j not in LEG_JOINTS]
+    assert torch.equal(planted[:, others], positions[:, others])
+    bones = bone_vectors(planted).norm(dim=-1)[:, 1:]
+    assert torch.allclose(bones, lengths[1:].expand_as(bones), atol=1e-5)
+    assert float(planted[:, list(FOOT_JOINTS), 1].min()) > -1e-6
+
+
+def test_a_foot_standing_or_out_of_the_legs_reach_is_not_held():
+    """A foot already planted (standing still on the floor) is left exactly as it is, and so is a gliding foot the
+    straight leg could only reach by stretching (knees straight: the held point leaves MAX_REACH at once)."""
+    standing, _, lengths = walking_clip(30, step=0.0)
+    assert torch.equal(plant_strides(standing[None], lengths[None])[0], standing)
+    straight, lengths = gliding_run(knee_forward=0.0)
+    assert torch.equal(plant_strides(straight[None], lengths[None])[0], straight)
+
+
+def test_planting_strides_in_a_batch_is_each_clip_planted_alone():
+    """plant_strides on a padded batch: the padding (the last frame repeated: a foot standing still) is never a
+    stance and never held, and the smoothing reflects at each clip's own last frame."""
+    frames = [20, 33, 48]
+    clips = [gliding_run(f)[0] for f in frames]
+    lengths = gliding_run(1)[1].expand(len(frames), -1)
+    padded = torch.stack([torch.cat((c, c[-1:].expand(48 - len(c), -1, -1))) for c in clips])
+    together = plant_strides(padded, lengths, frames)
+    for k, f in enumerate(frames):
+        alone = plant_strides(padded[k : k + 1, :f], lengths[k : k + 1])[0]
+        torch.testing.assert_close(together[k, :f], alone, rtol=0, atol=1e-6, msg=f"clip {k}")
+        assert not torch.equal(alone, padded[k, :f])  # its feet were planted
 
 
 def test_floor_contact_puts_the_feet_back_where_the_decoder_had_them():
