@@ -72,9 +72,13 @@ def test_result_shapes_exact_frames_and_bone_lengths(pipe):
 
 def test_feet_meet_the_floor_where_the_decoder_had_them(pipe):
     """After MRO each clip is shifted so that its lowest foot joint is, in the median frame, as high as in the
-    decoder's own positions, recovered from the features it returns, on every skeleton of a batch."""
+    decoder's own positions, recovered from the features it returns, on every skeleton of a batch. Without foot
+    pinning: its steps (restoration steps 3–5) then move the feet and the body on purpose."""
+    from omniskel.model.restoration import RestorationOptions
+
+    unpinned = Pipeline(pipe.bundle, device="cpu", restoration=RestorationOptions(foot_pinning=False))
     reqs = [GenerationRequest("walk forward", s, 2.0, i) for i, s in enumerate(skeletons())]
-    for res in pipe.generate(reqs):
+    for res in unpinned.generate(reqs):
         predicted = positions_from_features(torch.from_numpy(res.features))
         feet = list(FOOT_JOINTS)
         gap = predicted[:, feet, 1].amin(-1) - torch.from_numpy(res.positions)[:, feet, 1].amin(-1)
