@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from omniskel.model.dataset.loader import SkeleMotion
-from omniskel.model.eval.feet import ACTIONS, eval_feet, summarise_clips
+from omniskel.model.eval.feet import ACTIONS, caption_requests, clip_figures, eval_feet, summarise_clips
 from omniskel.model.eval.generation import EvalRequest
 from omniskel.model.eval.report import write_report
 from omniskel.model.skeleton import Skeleton, presets
@@ -80,3 +80,53 @@ def test_summaries_leave_clips_without_stance_out_of_the_stance_figures():
     assert s["stance_height_p95"] == {"mean": 0.02, "worst": 0.02} and s["no_stance"] == 1
     assert s["planted_share"] == {"mean": 0.2, "worst": 0.0} and s["below_floor"]["worst"] == 0.03
     assert s["jitter"] == {"mean": 20.0, "worst": 30.0}
+
+
+class LabelsEverythingAWalk:
+    """A judge that knows walks and waves (not runs) and calls every motion a walk."""
+
+    contents = ("walk", "wave-left-hand", "wave-right-hand")
+
+    def classify(self, motions):
+        return ["walk"] * len(motions)
+
+
+def gliding(requests: list[EvalRequest]) -> list[np.ndarray]:
+    """Every request: its skeleton's rest pose 3 cm above the floor, gliding at 1 m/s (skating in every step)."""
+    out = []
+    for r in requests:
+        pose = Skeleton.from_lengths(r.lengths).rest_positions()
+        motion = np.repeat(pose[None] - [0.0, pose[:, 1].min() - 0.03, 0.0], FRAMES, axis=0)
+        motion[:, :, 2] += np.arange(FRAMES)[:, None] / 20
+        out.append(motion)
+    return out
+
+
+def test_the_broad_caption_sample_beside_its_real_clips_and_its_bars(tiny_dataset, tmp_path):
+    """--captions: the split's motions whose action the judge knows (the tiny test split: two walks, two waves;
+    its two runs are unknown to this judge), at most that many, each once, at its own length rounded down to 4
+    frames, beside the same real sequences and frames; the accuracy is the judge's (every motion called a walk:
+    half right); standing clips pass the skating and jitter bars over all actions, gliding ones fail skating."""
+    ds = SkeleMotion(tiny_dataset, "test")
+    judge = LabelsEverythingAWalk()
+    cases = caption_requests(ds, 10, judge.contents, np.random.default_rng(0))
+    assert sorted(content for content, _, _ in cases) == ["walk", "walk", "wave-left-hand", "wave-right-hand"]
+    assert len({int(ds.motion[sequence]) for _, _, sequence in cases}) == 4
+    for content, request, sequence in cases:
+        motion = ds.motions[int(ds.motion[sequence])]
+        assert motion["content"] == content and request.text in motion["captions"]
+        assert request.frames == ds.motion_frames(int(ds.motion[sequence])) // 4 * 4
+    standing = eval_feet(hand_made, judge, ds, seeds=[1], random_skeletons=1, captions=10)
+    sample = standing["captions"]
+    assert sample["generated"]["clips"] == sample["real"]["clips"] == 4 and sample["generated"]["accuracy"] == 0.5
+    real = [(ds.sequence(sequence)[0][: r.frames], ds.sequence(sequence)[1]) for _, r, sequence in cases]
+    assert sample["real"] == summarise_clips([clip_figures(p, lengths) for p, lengths in real])
+    assert sample["generated"]["skating_ratio"]["mean"] == 0.0 and sample["real"]["jitter"]["mean"] > 0
+    passed = {b["bar"]: b["pass"] for b in standing["bars"]}
+    assert passed["skating ratio ≤ 0.09 (all actions, mean)"] and passed["jitter ≤ 1.2 × real (all actions, mean)"]
+    slides = {b["bar"]: b["pass"] for b in eval_feet(gliding, judge, ds, [1], 1, captions=10)["bars"]}
+    assert not slides["skating ratio ≤ 0.09 (all actions, mean)"]
+    full = {"kind": "feet", "model_id": "hand-made", "data": str(tiny_dataset), "real_split": "test", **standing}
+    markdown = write_report(full, tmp_path)[1].read_text()
+    assert "## all actions" in markdown and "| generated | 4 | 0 |" in markdown and "| 0.500 |" in markdown
+    assert "captions" not in eval_feet(hand_made, None, ds, [1], 1, captions=10)  # no judge, no labels: no sample

@@ -21,6 +21,8 @@ BONE_BAR_M = 1e-6  # MRO's exact bones: issue 7's bar on the skeleton error (mea
 # Issue 23's feet bars (model/eval/feet.py measures them).
 FLOOR_BAR_M = 0.01  # stance height above or below the floor, and the deepest a foot joint may go under it
 PLANTED_SHARE_BAR = 0.25  # in a run, the share of the time the less planted foot is planted
+SKATING_BAR = 0.090  # issue 23's skating bar, over a broad sample of every action (t2m_bars: over a split)
+JITTER_BAR = 1.2  # × the real clips' jitter (issue 7's, as in t2m_bars)
 
 
 def bar(name: str, value: float, threshold: float, passed: bool, unit: str = "") -> dict[str, Any]:
@@ -98,7 +100,8 @@ def feet_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
     """Issue 23's feet bars on each action's generated clips: stance height p95 ≤ 1 cm (mean over clips); no foot
     joint more than 1 cm under the floor (worst clip); in a run, the less planted foot planted ≥ 25 % of the
     time (mean); exact bones (skeleton error ≤ 1e-6 m, worst). Issue 23's skating bar (≤ 0.090) is over a whole
-    split (`omniskel eval t2m`): walks and runs alone skate more, the real ones too (the report shows both)."""
+    split (`omniskel eval t2m`): walks and runs alone skate more, the real ones too (the report shows both); with
+    the broad caption sample ("captions"), it and the jitter bar apply to that sample's mean."""
     bars = []
     for action, a in report["actions"].items():
         g = a["generated"]
@@ -115,4 +118,12 @@ def feet_bars(report: dict[str, Any]) -> list[dict[str, Any]]:
             share = g["planted_share"]["mean"]
             bars.append(bar(f"each foot planted ≥ {PLANTED_SHARE_BAR:.0%} of the time ({action}, mean)", share,
                             PLANTED_SHARE_BAR, share >= PLANTED_SHARE_BAR))  # fmt: skip
+    if "captions" in report:
+        g, r = report["captions"]["generated"], report["captions"]["real"]
+        skating, jitter, real_jitter = g["skating_ratio"]["mean"], g["jitter"]["mean"], r["jitter"]["mean"]
+        bars += [
+            bar(f"skating ratio ≤ {SKATING_BAR} (all actions, mean)", skating, SKATING_BAR, skating <= SKATING_BAR),
+            bar(f"jitter ≤ {JITTER_BAR} × real (all actions, mean)", jitter, JITTER_BAR * real_jitter,
+                jitter <= JITTER_BAR * real_jitter, "m/s³"),
+        ]  # fmt: skip
     return bars

@@ -153,6 +153,12 @@ def add_feet_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds of every clip (default: the length estimator's pick, as served)")  # fmt: skip
     parser.add_argument("--batch-size", type=int, default=16, help="requests per Pipeline.generate batch")
     parser.add_argument("--no-foot-pinning", action="store_true", help="generate without the served foot pinning")
+    parser.add_argument("--captions", type=int, default=0,
+                        help="also generate this many of the split's motions whose action the evaluator knows, from "
+                             "their captions at their own lengths and skeletons: skating, jitter and action accuracy "
+                             "over all actions beside the same real clips")  # fmt: skip
+    parser.add_argument("--captions-corpus", default=None,
+                        help="draw the --captions motions from this corpus only (default: every corpus)")  # fmt: skip
     parser.add_argument("--out", required=True, help="directory for eval_feet.{md,json}")
     parser.add_argument("--threads", type=int, default=None, help="CPU threads (default: torch's)")
 
@@ -164,7 +170,8 @@ def run_feet(args: argparse.Namespace) -> int:
     judge = Judge(args.evaluator)
     seeds = [int(s) for s in np.random.default_rng(args.seed).integers(2**31, size=args.seeds)]
     report = eval_feet(pipeline_generator(pipeline, args.batch_size), judge, SkeleMotion(args.data, args.split),
-                       seeds, args.random_skeletons, args.seed, args.duration)  # fmt: skip
+                       seeds, args.random_skeletons, args.seed, args.duration, args.captions, args.captions_corpus,
+                       pipeline.max_frames)  # fmt: skip
     report = {"kind": "feet", "model_id": pipeline.model_id, "data": args.data, "real_split": args.split,
               "foot_pinning": not args.no_foot_pinning, "evaluator": judge.describe(), **report,
               "wall_s": round(time.perf_counter() - started, 1)}  # fmt: skip

@@ -8,6 +8,12 @@ planted foot's share), the skating ratio, jitter and the skeleton error; a figur
 mean and its worst. The real clips of the same actions (motions.json "content" among the action's contents), on
 their source rigs, give the scale, one row per corpus. The evaluator's content head labels every generated clip,
 so a restoration that puts the feet down by stopping the walk shows as a drop in action accuracy.
+
+With `captions`, a broad sample beside them (`eval_captions`): that many of the split's motions whose action the
+evaluator knows, each generated from one of its captions at its own length on one of its skeletons (as `eval
+t2m` samples clips), measured by the same figures and labelled, beside the same real clips; issue 23's skating bar
+and the jitter bar (1.2 × real) are over all actions, so a feet step that helps walks and runs but jerks or skates
+the rest shows there.
 """
 
 from __future__ import annotations
@@ -75,11 +81,46 @@ def real_clips(ds: SkeleMotion, contents: Sequence[str]) -> dict[str, list[tuple
     return out
 
 
+def caption_requests(ds: SkeleMotion, count: int, contents: Sequence[str], rng: np.random.Generator,
+                     corpus: str | None = None, max_frames: int = 196) -> list[tuple[str, EvalRequest, int]]:  # fmt: skip
+    """`count` motions of the split (without replacement) whose content is one of `contents` (and of `corpus`, if
+    given), each as (its content, a request: one of its captions, the bone lengths of one of its sequences, its
+    frames rounded down to a multiple of 4 and at most `max_frames`, a drawn seed; that sequence)."""
+    known = [m for m, motion in enumerate(ds.motions)
+             if motion["content"] in contents and corpus in (None, motion.get("corpus"))]  # fmt: skip
+    out = []
+    for m in rng.choice(known, size=min(count, len(known)), replace=False):
+        sequence = int(rng.choice(ds.sequences_of[int(m)]))
+        frames = min(ds.motion_frames(int(m)) // 4 * 4, max_frames // 4 * 4)
+        captions = ds.motions[int(m)]["captions"]
+        request = EvalRequest(captions[int(rng.integers(len(captions)))], ds.skeletons[ds.skeleton[sequence]], frames,
+                              int(rng.integers(2**31)))  # fmt: skip
+        out.append((ds.motions[int(m)]["content"], request, sequence))
+    return out
+
+
+def eval_captions(generate: Generator, judge: Judge, ds: SkeleMotion, count: int, seed: int = 0,
+                  corpus: str | None = None, max_frames: int = 196) -> dict[str, Any]:  # fmt: skip
+    """The broad sample of `caption_requests` generated, measured and labelled, beside its real clips (the same
+    sequences and frames). Returns {"corpus", "generated": summary with "accuracy", "real": summary}."""
+    cases = caption_requests(ds, count, judge.contents, np.random.default_rng(seed), corpus, max_frames)
+    requests = [request for _, request, _ in cases]
+    motions = as_motions(generate(requests), requests)
+    labels = judge.classify(motions)
+    generated = summarise_clips([clip_figures(p, lengths) for p, lengths in motions])
+    generated["accuracy"] = float(np.mean([label == content for (content, _, _), label in zip(cases, labels)]))
+    real = [ds.sequence(sequence) for _, _, sequence in cases]
+    real = summarise_clips([clip_figures(p[: r.frames], lengths) for (p, lengths), (_, r, _) in zip(real, cases)])
+    return {"corpus": corpus, "generated": generated, "real": real}
+
+
 def eval_feet(generate: Generator, judge: Judge | None, ds: SkeleMotion, seeds: Sequence[int], random_skeletons: int = 3,
-              seed: int = 0, duration_s: float | None = None) -> dict[str, Any]:  # fmt: skip
+              seed: int = 0, duration_s: float | None = None, captions: int = 0, captions_corpus: str | None = None,
+              max_frames: int = 196) -> dict[str, Any]:  # fmt: skip
     """Every action's prompts × seeds × skeletons generated in one list of requests, measured and labelled (with
-    a judge), and the split's real clips of the actions. Returns {"skeletons", "seeds", "actions": {action:
-    {"generated": summary with "accuracy", "real": {corpus: summary}}}, "clips": per generated clip, "bars"}."""
+    a judge), and the split's real clips of the actions; with `captions` (and a judge), `eval_captions` beside
+    them. Returns {"skeletons", "seeds", "actions": {action: {"generated": summary with "accuracy", "real":
+    {corpus: summary}}}, "clips": per generated clip, ["captions",] "bars"}."""
     skeletons = feet_skeletons(ds, random_skeletons, np.random.default_rng(seed))
     frames = None if duration_s is None else round(duration_s * FPS)
     cases = [(action, prompt, name, s) for action, spec in ACTIONS.items() for prompt in spec["prompts"]
@@ -101,5 +142,7 @@ def eval_feet(generate: Generator, judge: Judge | None, ds: SkeleMotion, seeds: 
         actions[action] = {"generated": generated, "real": real}
     report = {"skeletons": list(skeletons), "seeds": list(seeds), "duration_s": duration_s, "actions": actions,
               "clips": clips}  # fmt: skip
+    if captions and judge is not None:
+        report["captions"] = eval_captions(generate, judge, ds, captions, seed, captions_corpus, max_frames)
     report["bars"] = feet_bars(report)
     return report

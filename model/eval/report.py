@@ -173,16 +173,28 @@ def feet_markdown(report: dict[str, Any]) -> str:
              f"real clips: split `{report['real_split']}` of `{report['data']}`, on their source rigs. A figure is the "
              "mean over clips (the worst clip in brackets); stance figures leave out clips that never stand still."]  # fmt: skip
     for action, a in report["actions"].items():
-        lines += ["", f"## {action}", "", "| Motion | Clips | No stance | " + " | ".join(h for _, h, _, _ in FEET_COLUMNS)
-                  + " | Action accuracy |", "|---|---|---|" + "---|" * len(FEET_COLUMNS) + "---|"]  # fmt: skip
         rows = {"generated": a["generated"], **{f"real {corpus}": r for corpus, r in a["real"].items()}}
-        for name, row in rows.items():
-            cells = ["—" if row[k] is None else f"{scale * row[k]['mean']:.{d}f} ({scale * row[k]['worst']:.{d}f})"
-                     for k, _, scale, d in FEET_COLUMNS]  # fmt: skip
-            accuracy = f"{row['accuracy']:.3f}" if "accuracy" in row else "—"
-            lines.append(f"| {name} | {row['clips']} | {row['no_stance']} | {' | '.join(cells)} | {accuracy} |")
+        lines += ["", f"## {action}", ""] + _feet_table(rows)
+    if "captions" in report:
+        c = report["captions"]
+        sample = f"{c['generated']['clips']} motions" + ("" if c["corpus"] is None else f" of {c['corpus']}")
+        lines += ["", "## all actions", "", f"{sample} of the split whose action the evaluator knows, each from one of "
+                  "its captions at its own length on one of its skeletons, beside the same real clips.", ""]  # fmt: skip
+        lines += _feet_table({"generated": c["generated"], "real": c["real"]})
     lines += bars_markdown(report["bars"], "issue 23")
     return "\n".join(lines) + "\n"
+
+
+def _feet_table(rows: dict[str, dict[str, Any]]) -> list[str]:
+    """A feet table: one row per summary (model/eval/feet.py `summarise_clips`), each figure as mean (worst)."""
+    lines = ["| Motion | Clips | No stance | " + " | ".join(h for _, h, _, _ in FEET_COLUMNS) + " | Action accuracy |",
+             "|---|---|---|" + "---|" * len(FEET_COLUMNS) + "---|"]  # fmt: skip
+    for name, row in rows.items():
+        cells = ["—" if row[k] is None else f"{scale * row[k]['mean']:.{d}f} ({scale * row[k]['worst']:.{d}f})"
+                 for k, _, scale, d in FEET_COLUMNS]  # fmt: skip
+        accuracy = f"{row['accuracy']:.3f}" if "accuracy" in row else "—"
+        lines.append(f"| {name} | {row['clips']} | {row['no_stance']} | {' | '.join(cells)} | {accuracy} |")
+    return lines
 
 
 def text_control_markdown(tc: dict[str, Any], title: str) -> list[str]:
