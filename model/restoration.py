@@ -51,10 +51,12 @@ alike (`restore`), on a batch of clips padded in time, in five steps:
    the bundled model (`omniskel eval feet --seeds 4`, before → after): each foot of a run planted 0.082 → 0.316 of
    the time (worst clip 0.00 → 0.18; real runs: Bandai 0.24, HDM05 0.18); stance height p95 walk 0.91 → 0.80,
    run 0.03 → 0.04 cm; nothing under the floor; skating walk 0.274 → 0.287 (real 0.292), run 0.024 → 0.137 (real
-   0.103); jitter walk 100 → 105, run 154 → 209 m/s³ (real 94, 261); action accuracy 1.00 → 1.00 both. On the
-   128 Bandai `test` captions: skating 0.070 → 0.083, jitter 58.7 → 67.1 m/s³ (bar 1.2 × real 59.4 = 71.3),
-   action accuracy 0.992 → 0.992. Without smoothing the eased offsets the jitter rose to 78 (the constants' comment
-   has the variants).
+   0.103); jitter walk 100 → 105, run 154 → 209 m/s³ (real 94, 261); action accuracy 1.00 → 1.00 both. Over all
+   actions (`--captions 128`: Bandai `test` motions from their captions): skating 0.071 → 0.085 (bar 0.090),
+   jitter 60.4 → 69.8 m/s³ (bar 1.2 × the same real clips' 61.1 = 73.3; 1.2 × the whole split's 59.4 = 71.3),
+   action accuracy 0.938 → 0.938; on step 4's 128 captions: skating 0.070 → 0.083, jitter 58.7 → 67.1, accuracy
+   0.992 → 0.992. Other seeds and skeletons (`--seed 1`): runs planted 0.28. Without smoothing the eased offsets
+   the jitter rose to 78 (the constants' comment has the variants).
 
 No temporal filter on the whole body: on an earlier bundle (trained with a velocity term) a σ = 1 frame Gaussian
 took the generated jitter to half the real motions' (30.8 against 59.1 m/s³) and lowered R-precision (issue 7).
