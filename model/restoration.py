@@ -468,8 +468,10 @@ def plant_strides(positions: torch.Tensor, lengths: torch.Tensor, frames: list[i
     t = torch.arange(length, device=positions.device)
     real = (t < count[:, None])[..., None]  # (B, T, 1)
     height, speed = lowest_foot_joints(positions)  # (B, T−1, 2) per step t → t+1
-    speed = torch.cat((speed, speed[:, -1:]), 1).masked_fill(~(real & (t < count[:, None] - 1)[..., None]), torch.inf)
-    height = torch.cat((height, height[:, -1:]), 1)  # (B, T, 2): frame t's step; the last frame has none (inf)
+    # (B, T, 2) frame t's step; a clip's last real frame and its padding have none: never slowest
+    speed = torch.cat((speed, speed.new_zeros(batch, 1, 2)), 1).masked_fill(~(t < count[:, None] - 1)[..., None],
+                                                                            torch.inf)  # fmt: skip
+    height = torch.cat((height, height.new_zeros(batch, 1, 2)), 1)
     planted = ((speed < STANCE_SPEED_M_S) & (height < SKATING_HEIGHT_M)).to(positions)  # floor_contact's measure
     slowest = -torch.nn.functional.max_pool1d(-speed.transpose(1, 2), 2 * STRIDE_WINDOW_FRAMES + 1, 1,
                                               STRIDE_WINDOW_FRAMES).transpose(1, 2)  # fmt: skip

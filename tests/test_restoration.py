@@ -190,11 +190,14 @@ def test_a_gliding_foot_is_planted_at_its_slowest_by_the_leg_alone():
 
 def test_a_foot_standing_or_out_of_the_legs_reach_is_not_held():
     """A foot already planted (standing still on the floor) is left exactly as it is, and so is a gliding foot the
-    straight leg could only reach by stretching (knees straight: the held point leaves MAX_REACH at once)."""
+    straight leg could only reach by stretching (knees straight: the held point leaves MAX_REACH at once), and a
+    clip of one frame."""
     standing, _, lengths = walking_clip(30, step=0.0)
     assert torch.equal(plant_strides(standing[None], lengths[None])[0], standing)
     straight, lengths = gliding_run(knee_forward=0.0)
     assert torch.equal(plant_strides(straight[None], lengths[None])[0], straight)
+    gliding, _ = gliding_run()
+    assert torch.equal(plant_strides(gliding[None, :1], lengths[None])[0], gliding[:1])  # no step to plant
 
 
 def test_planting_strides_in_a_batch_is_each_clip_planted_alone():
