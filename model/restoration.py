@@ -492,13 +492,15 @@ def plant_strides(positions: torch.Tensor, lengths: torch.Tensor, frames: list[i
     anchor = at(on_floor, nearest)  # (B, T, 2, 2, 3) the pose of each frame's nearest centre
     legs = lengths.to(positions)[:, None, :, None]  # (B, 1, 22, 1)
     reach = (anchor[..., 0, :] - positions[:, :, hip]).norm(dim=-1) / (legs[:, :, knee] + legs[:, :, ankle])[..., 0]
-    held = ((t[:, None] - nearest).abs() <= STRIDE_HOLD_FRAMES) & (reach <= MAX_REACH) & real  # (B, T, 2)
+    found = (nearest >= 0) & (nearest < length)  # a centre exists on that side (not _last_and_next's far mark)
+    held = found & ((t[:, None] - nearest).abs() <= STRIDE_HOLD_FRAMES) & (reach <= MAX_REACH) & real  # (B, T, 2)
 
     # eased in and out of the holds on either side: first towards the previous hold's pose, then the next one's
     last, following = _last_and_next(held)
     axes = torch.tensor([STRIDE_EASE_FRAMES[0], STRIDE_EASE_FRAMES[1], STRIDE_EASE_FRAMES[0]], device=t.device)
-    after = _ease((t[:, None] - last)[..., None, None], axes).to(positions)  # (B, T, 2, 1, 3)
-    before = _ease((following - t[:, None])[..., None, None], axes).to(positions)
+    after = _ease((t[:, None] - last)[..., None, None], axes) * (last >= 0)[..., None, None]  # (B, T, 2, 1, 3)
+    before = _ease((following - t[:, None])[..., None, None], axes) * (following < length)[..., None, None]
+    after, before = after.to(positions), before.to(positions)
     target = foot + after * (at(anchor, last) - foot)
     target = target + before * (at(anchor, following) - target)
     offset = smooth_in_time((target - foot).flatten(2), STRIDE_SMOOTH_FRAMES, frames).view(foot.shape)
