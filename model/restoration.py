@@ -445,8 +445,9 @@ STRIDE_WINDOW_FRAMES = 4  # a stance centre: the foot's slowest frame within ± 
 STRIDE_HOLD_FRAMES = 3  # held on the floor at most this many frames either side of its centre
 STRIDE_EASE_FRAMES = (2, 1)  # frames over which a hold eases in and out: horizontally, vertically
 STRIDE_SMOOTH_FRAMES = 1.0  # σ of the Gaussian on the eased paths' offsets from the foot's own path
-# how far the knee may straighten: a held ankle is at most this share of thigh + shin from the hip (0.95: planted
-# share 0.28; 1.0, up to the IK's clamp, holds feet the leg barely reaches and jerks more, jitter 71)
+# how far the knee may straighten: a held ankle is at most this share of thigh + shin from the hip, the knee still
+# bent by about 23° (equal thigh and shin). With the constants above, 0.95 planted runs 0.28 of the time (jitter
+# 65), 0.98 0.32 (67), 1.0 (a straight knee, as the IK clamps) 0.34 (68.5); a running stance keeps its knee bent.
 MAX_REACH = 0.98
 
 
