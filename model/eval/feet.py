@@ -81,8 +81,14 @@ def real_clips(ds: SkeleMotion, contents: Sequence[str]) -> dict[str, list[tuple
     return out
 
 
-def caption_requests(ds: SkeleMotion, count: int, contents: Sequence[str], rng: np.random.Generator,
-                     corpus: str | None = None, max_frames: int = 196) -> list[tuple[str, EvalRequest, int]]:  # fmt: skip
+def caption_requests(
+    ds: SkeleMotion,
+    count: int,
+    contents: Sequence[str],
+    rng: np.random.Generator,
+    corpus: str | None = None,
+    max_frames: int = 196,
+) -> list[tuple[str, EvalRequest, int]]:
     """`count` motions of the split (without replacement) whose content is one of `contents` (and of `corpus`, if
     given), each as (its content, a request: one of its captions, the bone lengths of one of its sequences, its
     frames rounded down to a multiple of 4 and at most `max_frames`, a drawn seed; that sequence)."""
