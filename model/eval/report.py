@@ -179,7 +179,8 @@ def feet_markdown(report: dict[str, Any]) -> str:
         c = report["captions"]
         sample = f"{c['generated']['clips']} motions" + ("" if c["corpus"] is None else f" of {c['corpus']}")
         lines += ["", "## all actions", "", f"{sample} of the split whose action the evaluator knows, each from "
-                  "one of its captions at its own length on one of its skeletons, beside the same real clips.", ""]  # fmt: skip
+                  "one of its captions at its own length on one of its skeletons, beside the same real clips.",
+                  ""]  # fmt: skip
         lines += _feet_table({"generated": c["generated"], "real": c["real"]})
     lines += bars_markdown(report["bars"], "issue 23")
     return "\n".join(lines) + "\n"
