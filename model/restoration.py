@@ -48,13 +48,13 @@ alike (`restore`), on a batch of clips padded in time, in five steps:
    STRIDE_HOLD_FRAMES frames either side, as long as its leg reaches it with the knee short of straight
    (MAX_REACH), eased to and from its own path (the vertical ease shorter, so it does not come down moving), by
    two-bone IK from the hip as in step 3. Held feet really stand still: floor_contact measures them. Measured on
-   the bundled model (`omniskel eval feet --seeds 4`, before → after): each foot of a run planted 0.082 → 0.316 of
-   the time (worst clip 0.00 → 0.18; real runs: Bandai 0.24, HDM05 0.18); stance height p95 walk 0.91 → 0.80,
-   run 0.03 → 0.04 cm; nothing under the floor; skating walk 0.274 → 0.287 (real 0.292), run 0.024 → 0.137 (real
-   0.103); jitter walk 100 → 105, run 154 → 209 m/s³ (real 94, 261); action accuracy 1.00 → 1.00 both. Over all
+   the bundled model (`omniskel eval feet --seeds 4`, before → after): each foot of a run planted 0.082 → 0.307 of
+   the time (worst clip 0.00 → 0.18; real runs: Bandai 0.24, HDM05 0.18); stance height p95 walk 0.91 → 0.81,
+   run 0.03 → 0.04 cm; nothing under the floor; skating walk 0.274 → 0.290 (real 0.292), run 0.024 → 0.127 (real
+   0.103); jitter walk 100 → 104, run 154 → 204 m/s³ (real 94, 261); action accuracy 1.00 → 1.00 both. Over all
    actions (`--captions 128`: Bandai `test` motions from their captions): skating 0.071 → 0.085 (bar 0.090),
-   jitter 60.4 → 69.8 m/s³ (bar 1.2 × the same real clips' 61.1 = 73.3; 1.2 × the whole split's 59.4 = 71.3),
-   action accuracy 0.938 → 0.938; on step 4's 128 captions: skating 0.070 → 0.083, jitter 58.7 → 67.1, accuracy
+   jitter 60.4 → 68.0 m/s³ (bar 1.2 × the same real clips' 61.1 = 73.3; 1.2 × the whole split's 59.4 = 71.3),
+   action accuracy 0.938 → 0.938; on step 4's 128 captions: skating 0.070 → 0.085, jitter 58.7 → 65.4, accuracy
    0.992 → 0.992. Other seeds and skeletons (`--seed 1`): runs planted 0.28. Without smoothing the eased offsets
    the jitter rose to 78 (the constants' comment has the variants).
 
@@ -440,7 +440,8 @@ def _foot_above_floor(foot: torch.Tensor, ankle_height: torch.Tensor, length: to
 # 3-frame horizontal ease skated more (0.087 against 0.084), a 2-frame vertical one much more (0.104: the foot comes
 # down while it still moves). Unsmoothed, the holds took the jitter to 78 (the quintic ease: 81); σ = 1 frame on
 # the eased offsets cut it to 69, σ = 1.5 to 74 only (the held frames, kept exact, then differ more from their
-# smoothed neighbours).
+# smoothed neighbours). These figures, and MAX_REACH's, are from before two holds of a foot were kept apart
+# (`plant_strides`): that took the planted share 0.32 → 0.31, jitter 67.1 → 65.4, skating 0.083 → 0.085.
 STRIDE_WINDOW_FRAMES = 4  # a stance centre: the foot's slowest frame within ± this many frames
 STRIDE_HOLD_FRAMES = 3  # held on the floor at most this many frames either side of its centre
 STRIDE_EASE_FRAMES = (2, 1)  # frames over which a hold eases in and out: horizontally, vertically
@@ -463,7 +464,9 @@ def plant_strides(positions: torch.Tensor, lengths: torch.Tensor, frames: list[i
     long stances stay as pinned). The foot is held at its centre pose lowered onto the floor for up to
     STRIDE_HOLD_FRAMES frames either side, wherever its ankle stays within MAX_REACH of the leg's length from the
     hip, and eased to and from its own path over STRIDE_EASE_FRAMES (the vertical ease shorter: the foot comes
-    down and lifts off nearly still, so it does not skate); the eased offsets from its path are smoothed."""
+    down and lifts off nearly still, so it does not skate); the eased offsets from its path are smoothed. Two
+    holds of a foot stop more than STRIDE_EASE_FRAMES[0] frames short of each other, so that it never jumps
+    from one held point to the next."""
     batch, length = positions.shape[:2]
     count = torch.tensor(frames if frames is not None else [length] * batch, device=positions.device)
     t = torch.arange(length, device=positions.device)
@@ -494,7 +497,10 @@ def plant_strides(positions: torch.Tensor, lengths: torch.Tensor, frames: list[i
     legs = lengths.to(positions)[:, None, :, None]  # (B, 1, 22, 1)
     reach = (anchor[..., 0, :] - positions[:, :, hip]).norm(dim=-1) / (legs[:, :, knee] + legs[:, :, ankle])[..., 0]
     found = (nearest >= 0) & (nearest < length)  # a centre exists on that side (not _last_and_next's far mark)
-    held = found & ((t[:, None] - nearest).abs() <= STRIDE_HOLD_FRAMES) & (reach <= MAX_REACH) & real  # (B, T, 2)
+    near = (t[:, None] - nearest).abs()
+    other = torch.where(nearest == last, following - t[:, None], t[:, None] - last)  # the other side's centre
+    apart = centre | (other - near > STRIDE_EASE_FRAMES[0])  # close holds leave frames to ease between them
+    held = found & (near <= STRIDE_HOLD_FRAMES) & apart & (reach <= MAX_REACH) & real  # (B, T, 2)
 
     # eased in and out of the holds on either side: first towards the previous hold's pose, then the next one's
     last, following = _last_and_next(held)

@@ -154,9 +154,9 @@ def test_pinning_cuts_skating_without_adding_jerk_beyond_the_real_motions_level(
     assert float(jitter(pinned)) < 5.0  # m/s³; real motions average ~59
 
 
-def gliding_run(frames: int = 48, knee_forward: float = 0.6) -> tuple[torch.Tensor, torch.Tensor]:
+def gliding_run(frames: int = 48, knee_forward: float = 0.6, period: int = 12) -> tuple[torch.Tensor, torch.Tensor]:
     """The default skeleton, knees well bent, its feet 4 cm above the floor, gliding +z at 2 ± 1 m/s (slowest at
-    frames 6, 18, 30, 42): its feet slow down but never stop (a decoded run's). Returns (positions, lengths)."""
+    frames 6, 6 + period, …): its feet slow down but never stop (a decoded run's). Returns (positions, lengths)."""
     lengths = torch.from_numpy(presets()["default"].bone_lengths).float()
     directions = torch.as_tensor(REST_DIRECTIONS).float().clone()
     for knee, ankle in ((4, 7), (5, 8)):
@@ -164,7 +164,7 @@ def gliding_run(frames: int = 48, knee_forward: float = 0.6) -> tuple[torch.Tens
         directions[ankle] = torch.nn.functional.normalize(torch.tensor([0.0, -1.0, -knee_forward]), dim=0)
     pose = rebuild_from_directions(directions, lengths, torch.zeros(3))
     pose[:, 1] -= pose[list(FOOT_JOINTS), 1].min() - 0.04
-    speed = 2.0 - torch.cos(2 * torch.pi * (torch.arange(frames) - 6) / 12)  # m/s, 1 at its slowest
+    speed = 2.0 - torch.cos(2 * torch.pi * (torch.arange(frames) - 6) / period)  # m/s, 1 at its slowest
     travel = torch.cat((torch.zeros(1), torch.cumsum(speed[:-1], 0) / 20))
     return pose + travel[:, None, None] * torch.tensor([0.0, 0.0, 1.0]), lengths
 
@@ -186,6 +186,16 @@ def test_a_gliding_foot_is_planted_at_its_slowest_by_the_leg_alone():
     bones = bone_vectors(planted).norm(dim=-1)[:, 1:]
     assert torch.allclose(bones, lengths[1:].expand_as(bones), atol=1e-5)
     assert float(planted[:, list(FOOT_JOINTS), 1].min()) > -1e-6
+
+
+def test_holds_close_together_leave_frames_to_move_between_them():
+    """Slowest moments 6 frames apart: held ±3 frames each, two holds would meet and the foot would jump from one
+    held point to the next in a step (12 m/s); the holds stop short, so the foot moves between them over a few
+    steps, never faster than twice the body."""
+    positions, lengths = gliding_run(period=6)
+    _, speed = lowest_foot_joints(plant_strides(positions[None], lengths[None])[0])
+    assert float(floor_contact(positions)["planted_share"]) == 0.0 and float((speed < 1e-3).float().mean()) > 0.25
+    assert float(speed.max()) < 2 * 3.0  # the body's fastest: 3 m/s
 
 
 def test_a_foot_standing_or_out_of_the_legs_reach_is_not_held():
