@@ -465,8 +465,8 @@ def plant_strides(positions: torch.Tensor, lengths: torch.Tensor, frames: list[i
     STRIDE_HOLD_FRAMES frames either side, wherever its ankle stays within MAX_REACH of the leg's length from the
     hip, and eased to and from its own path over STRIDE_EASE_FRAMES (the vertical ease shorter: the foot comes
     down and lifts off nearly still, so it does not skate); the eased offsets from its path are smoothed. Two
-    holds of a foot stop more than STRIDE_EASE_FRAMES[0] frames short of each other, so that it never jumps
-    from one held point to the next."""
+    holds of a foot leave at least STRIDE_EASE_FRAMES[0] frames between them, so that it never jumps from one
+    held point to the next."""
     batch, length = positions.shape[:2]
     count = torch.tensor(frames if frames is not None else [length] * batch, device=positions.device)
     t = torch.arange(length, device=positions.device)
@@ -499,7 +499,7 @@ def plant_strides(positions: torch.Tensor, lengths: torch.Tensor, frames: list[i
     found = (nearest >= 0) & (nearest < length)  # a centre exists on that side (not _last_and_next's far mark)
     near = (t[:, None] - nearest).abs()
     other = torch.where(nearest == last, following - t[:, None], t[:, None] - last)  # the other side's centre
-    apart = centre | (other - near > STRIDE_EASE_FRAMES[0])  # close holds leave frames to ease between them
+    apart = centre | (other - near > STRIDE_EASE_FRAMES[0])  # ≥ STRIDE_EASE_FRAMES[0] free frames between holds
     held = found & (near <= STRIDE_HOLD_FRAMES) & apart & (reach <= MAX_REACH) & real  # (B, T, 2)
 
     # eased in and out of the holds on either side: first towards the previous hold's pose, then the next one's
