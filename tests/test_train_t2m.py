@@ -3,6 +3,7 @@ models a few steps, resume exactly, assemble a bundle and generate from it."""
 
 import argparse
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -74,6 +75,29 @@ def test_paraphrased_captions_name_the_motions_own_action(tokens):
     assert 0.4 < paraphrased < 0.6
 
 
+def test_sequences_are_drawn_in_proportion_to_their_source_weight(tokens, tmp_path):
+    """A small corpus oversampled by its weight in the corpus config is seen that much more by the token models
+    (they drew every sequence alike, so the mix's one-clip actions were hardly learnt)."""
+    _, tok = tokens
+    weighted = tmp_path / "weighted"
+    shutil.copytree(tok, weighted)
+    weights = json.loads((weighted / "train_weights.json").read_text())
+    assert weights == [1.0] * len(weights)  # the fixture's one source
+    weights[0] = 50.0
+    (weighted / "train_weights.json").write_text(json.dumps(weights))
+    plain, heavy = TokenData(tok, "train"), TokenData(weighted, "train")
+    rng = np.random.default_rng(0)
+    share = {name: np.mean([data.motion[s] == 0 for s in rng.choice(len(data.n_tokens), 4000, p=data.draw)])
+             for name, data in (("plain", plain), ("heavy", heavy))}  # fmt: skip
+    expected = 50 * np.sum(heavy.motion == 0) / (50 * np.sum(heavy.motion == 0) + np.sum(heavy.motion != 0))
+    assert abs(share["heavy"] - expected) < 0.03 and share["plain"] < share["heavy"] / 5
+    captions = [t for _ in range(50) for t in heavy.sample(16, rng)[2]]
+    assert np.mean([t in heavy.captions[0] for t in captions]) > 0.5 * expected  # sample() draws by the weights
+    (weighted / "train_weights.json").unlink()
+    with pytest.raises(FileNotFoundError, match="re-run `omniskel train tokens`"):
+        TokenData(weighted, "train")
+
+
 def test_token_crops_are_windows_of_the_sequence_and_off_by_default(tokens):
     """token_crop: about `share` of the sampled sequences become a contiguous window of ≥ min_share of their
     tokens, padded with −1 after it; without it, sampling is what it was (the same draws, whole sequences)."""
@@ -84,7 +108,7 @@ def test_token_crops_are_windows_of_the_sequence_and_off_by_default(tokens):
     again, n_again, _ = TokenData(tok, "train").sample(200, np.random.default_rng(0))
     assert torch.equal(ids, again) and torch.equal(n, n_again)
     rng = np.random.default_rng(0)
-    seq = rng.integers(0, len(plain.n_tokens), size=200)  # the rows `sample` draws first with this seed
+    seq = rng.choice(len(plain.n_tokens), size=200, p=plain.draw)  # the rows `sample` draws first with this seed
     ids, n, _ = cropped.sample(200, np.random.default_rng(0))
     whole = plain.n_tokens[seq]
     shorter = 0

@@ -92,7 +92,8 @@ class TokenCrop:
 
 
 class TokenData:
-    """One tokenised split: codes (S, N, Q) with −1 padding, token counts, and captions per motion."""
+    """One tokenised split: codes (S, N, Q) with −1 padding, token counts, captions and source weights per
+    motion."""
 
     def __init__(self, tokens_dir: str | Path, split: str):
         folder = Path(tokens_dir)
@@ -102,6 +103,13 @@ class TokenData:
         arrays = np.load(folder / f"{split}.npz")
         self.tokens, self.n_tokens, self.motion = arrays["tokens"], arrays["n_tokens"], arrays["motion"]
         self.captions: list[list[str]] = json.loads((folder / f"{split}_captions.json").read_text())
+        weights_file = folder / f"{split}_weights.json"
+        if not weights_file.is_file():
+            raise FileNotFoundError(f"{weights_file} is missing (each motion's source weight); re-run `omniskel train "
+                                    "tokens`")  # fmt: skip
+        # sequences drawn ∝ their motion's source weight (the corpus config's), as the SR-VAE's windows are
+        weight = np.asarray(json.loads(weights_file.read_text()), dtype=np.float64)[self.motion]
+        self.draw = weight / weight.sum()  # (S,)
         self.paraphrases: list[list[str]] = []
         self.paraphrase_share = 0.0
         self.crop = TokenCrop()
@@ -123,7 +131,7 @@ class TokenData:
     def sample(self, batch: int, rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
         """(ids (B, N, Q) long, −1 at padding; n_tokens (B,); one random caption of each sequence's motion,
         a paraphrase with probability `paraphrase_share`); with `crop`, some sequences cut to a window."""
-        seq = rng.integers(0, len(self.n_tokens), size=batch)
+        seq = rng.choice(len(self.n_tokens), size=batch, p=self.draw)
         texts = []
         for m in self.motion[seq]:
             pool = self.captions[m]

@@ -8,6 +8,7 @@ tokenised, so the token models see each motion through several skeletons' encodi
     <out>/<split>.npz          tokens (S, max_tokens, Q) int16 (−1 = padding), n_tokens (S,), motion (S,)
     <out>/<split>_captions.json  captions per motion (the token jobs need no dataset directory)
     <out>/<split>_labels.json    (content, style) per motion, for training-time caption paraphrases
+    <out>/<split>_weights.json   source weight per motion (the corpus config's), by which the token jobs draw
 
 A sequence of T frames gives T − 1 feature frames, of which the first 4·floor((T − 1)/4) are encoded (the
 encoder downsamples ×4; the decoder is trained on whole windows).
@@ -74,6 +75,7 @@ def tokenize_dataset(
         np.savez_compressed(out / f"{split}.npz", **arrays)
         (out / f"{split}_captions.json").write_text(json.dumps([m["captions"] for m in ds.motions]))
         (out / f"{split}_labels.json").write_text(json.dumps([[m["content"], m["style"]] for m in ds.motions]))
+        (out / f"{split}_weights.json").write_text(json.dumps([float(m.get("weight", 1.0)) for m in ds.motions]))
         card["splits"][split] = {
             "sequences": len(arrays["n_tokens"]),
             "motions": len(ds),
