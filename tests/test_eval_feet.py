@@ -116,6 +116,10 @@ def test_the_broad_caption_sample_beside_its_real_clips_and_its_bars(tiny_datase
         motion = ds.motions[int(ds.motion[sequence])]
         assert motion["content"] == content and request.text in motion["captions"]
         assert request.frames == ds.motion_frames(int(ds.motion[sequence])) // 4 * 4
+    short = SkeleMotion(tiny_dataset, "test")
+    short.motion_frames = lambda m: 11 if short.motions[m]["content"] == "walk" else ds.motion_frames(m)  # < 0.5 s
+    kept = caption_requests(short, 10, judge.contents, np.random.default_rng(0))
+    assert sorted(content for content, _, _ in kept) == ["wave-left-hand", "wave-right-hand"]  # no request < 0.5 s
     standing = eval_feet(hand_made, judge, ds, seeds=[1], random_skeletons=1, captions=10)
     sample = standing["captions"]
     assert sample["generated"]["clips"] == sample["real"]["clips"] == 4 and sample["generated"]["accuracy"] == 0.5

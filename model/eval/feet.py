@@ -28,6 +28,7 @@ import torch
 from ..dataset.loader import SkeleMotion
 from ..metrics import floor_contact, foot_skating_ratio, jitter, skeleton_error_mm
 from ..pipeline import FPS
+from ..request import DURATION_RANGE_S
 from ..skeleton import Skeleton, presets
 from .bars import feet_bars
 from .generation import EvalRequest, Generator, as_motions
@@ -91,9 +92,12 @@ def caption_requests(
 ) -> list[tuple[str, EvalRequest, int]]:
     """`count` motions of the split (without replacement) whose content is one of `contents` (and of `corpus`, if
     given), each as (its content, a request: one of its captions, the bone lengths of one of its sequences, its
-    frames rounded down to a multiple of 4 and at most `max_frames`, a drawn seed; that sequence)."""
+    frames rounded down to a multiple of 4 and at most `max_frames`, a drawn seed; that sequence). Motions
+    shorter than the shortest request once rounded (a 0.5 s HDM05 hop is 8 frames) are left out."""
+    shortest = math.ceil(DURATION_RANGE_S.low * FPS)  # frames
     known = [m for m, motion in enumerate(ds.motions)
-             if motion["content"] in contents and corpus in (None, motion.get("corpus"))]  # fmt: skip
+             if motion["content"] in contents and corpus in (None, motion.get("corpus"))
+             and ds.motion_frames(m) // 4 * 4 >= shortest]  # fmt: skip
     out = []
     for m in rng.choice(known, size=min(count, len(known)), replace=False):
         sequence = int(rng.choice(ds.sequences_of[int(m)]))
