@@ -65,3 +65,24 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def evaluator_dir(tiny_dataset, tmp_path_factory) -> Path:
+    """The tiny evaluator (configs/evaluator/tiny.yaml, hashed words) trained on the tiny dataset: the eval
+    jobs' judge in tests."""
+    from omniskel.model.text_encoder import HashTextEncoder
+    from omniskel.model.train.evaluator import train_evaluator
+
+    out = tmp_path_factory.mktemp("evaluator")
+    return train_evaluator(ROOT / "configs/evaluator/tiny.yaml", tiny_dataset, out, text_encoder=HashTextEncoder(32))
+
+
+@pytest.fixture(scope="module")
+def bundle_dir(tmp_path_factory) -> Path:
+    """A random tiny bundle (seed 3): untrained weights of the real shapes, for the code paths around them."""
+    from omniskel.model.bundle import make_random_bundle
+
+    path = tmp_path_factory.mktemp("bundle")
+    make_random_bundle(path, size="tiny", seed=3)
+    return path

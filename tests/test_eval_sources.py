@@ -13,14 +13,11 @@ import pytest
 import torch
 import yaml
 
-from omniskel.model.bundle import make_random_bundle
 from omniskel.model.dataset.loader import SkeleMotion
 from omniskel.model.eval.commands import add_sources_arguments, run_sources
 from omniskel.model.eval.judge import Judge
 from omniskel.model.eval.sources import CONDITIONS, PARAPHRASES, REAL, eval_sources
 from omniskel.model.metrics import jitter
-from omniskel.model.text_encoder import HashTextEncoder
-from omniskel.model.train.evaluator import train_evaluator
 
 from .conftest import ROOT
 
@@ -41,19 +38,6 @@ def two_sources(tiny_dataset, tmp_path_factory):
                 motion["corpus"], motion["content"] = "extra", EXTRA[motion["content"]]
         path.write_text(json.dumps(motions))
     return out
-
-
-@pytest.fixture(scope="module")
-def evaluator_dir(tiny_dataset, tmp_path_factory):
-    out = tmp_path_factory.mktemp("evaluator")
-    return train_evaluator(ROOT / "configs/evaluator/tiny.yaml", tiny_dataset, out, text_encoder=HashTextEncoder(32))
-
-
-@pytest.fixture(scope="module")
-def bundle_dir(tmp_path_factory):
-    path = tmp_path_factory.mktemp("bundle")
-    make_random_bundle(path, size="tiny", seed=3)
-    return path
 
 
 def run(bundle_dir, evaluator_dir, data, out, *extra):

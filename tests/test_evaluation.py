@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 import torch
 
-from omniskel.model.bundle import make_random_bundle
 from omniskel.model.dataset.loader import SkeleMotion
 from omniskel.model.eval.clips import Clip, sample_clips
 from omniskel.model.eval.commands import add_vae_arguments, run_vae
@@ -21,28 +20,11 @@ from omniskel.model.eval.rows import RESTORATIONS
 from omniskel.model.eval.style import StyleReader
 from omniskel.model.eval.text_control import PARAPHRASES, load_paraphrases, text_control
 from omniskel.model.eval.text_to_motion import eval_t2m
-from omniskel.model.text_encoder import HashTextEncoder
-from omniskel.model.train.evaluator import train_evaluator
-
-from .conftest import ROOT
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 # the leading keys of every metric row, in the order of the reports the model card's tables come from
 ALIGNMENT = ["fid", "top1", "top2", "top3", "matching", "style_accuracy"]
-
-
-@pytest.fixture(scope="module")
-def evaluator_dir(tiny_dataset, tmp_path_factory):
-    out = tmp_path_factory.mktemp("evaluator")
-    return train_evaluator(ROOT / "configs/evaluator/tiny.yaml", tiny_dataset, out, text_encoder=HashTextEncoder(32))
-
-
-@pytest.fixture(scope="module")
-def bundle_dir(tmp_path_factory):
-    path = tmp_path_factory.mktemp("bundle")
-    make_random_bundle(path, size="tiny", seed=3)
-    return path
 
 
 def test_protocol_fits_the_split():
