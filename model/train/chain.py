@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..bundle import WEIGHT_FILES
 from ..config import dataclass_from_dict, read_config
 from ..paths import CONFIG_DIR
 
@@ -49,9 +50,12 @@ FINISHED = {
     "bundle": "bundle.json",
 }
 TRAINING_STAGES = ("vae", "mask", "res", "length")  # DDP jobs with --resume, started through the launcher
-# Where a training stage's weights are in a bundle (TrainingPlan.init_from; model/bundle.py writes them)
-BUNDLE_WEIGHTS = {"vae": "vae", "mask": "mask_transformer.safetensors", "res": "residual_transformer.safetensors",
-                  "length": "length_estimator.safetensors"}  # fmt: skip
+# Where a training stage's weights are in a bundle (TrainingPlan.init_from): its vae/ folder and the files of
+# model/bundle.py's WEIGHT_FILES, in the order of the mask, res and length stages
+BUNDLE_WEIGHTS = {
+    "vae": "vae",
+    **{stage: f"{name}.safetensors" for stage, name in zip(TRAINING_STAGES[1:], WEIGHT_FILES)},
+}
 # What a checkpoint left by an interrupted stage looks like (model/train/common.py: a save killed between its two
 # renames leaves checkpoint.old or a complete checkpoint.tmp, which the trainer puts back)
 CHECKPOINT_FILES = ("checkpoint/trainer_state.pt", "checkpoint.old/trainer_state.pt", "checkpoint.tmp/digest.json")
