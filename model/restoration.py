@@ -384,13 +384,13 @@ def ground_feet(positions: torch.Tensor, lengths: torch.Tensor, frames: list[int
     → the body lowered by one offset per clip, then each foot standing still (its lowest joint slower than
     STILL_SPEED_M_S[0], lower than GROUNDED_HEIGHT_M[0] above the lowered floor) put on the floor by its leg, and
     every other foot (moving, or held up) kept at its own height (never under the floor), by two-bone IK from the
-    hip; the foot keeps its direction (turned up
-    only where its toe would go under the floor). Every bone keeps its length.
+    hip; the foot keeps its direction (turned up only where its toe would go under the floor). Every bone keeps
+    its length.
 
     A leg bends easily to lift its foot but can hardly stretch to lower it, so the offset is the BODY_QUANTILE
-    quantile of the heights of the clip's stance steps lower than GROUNDED_HEIGHT_M[1] (metrics.lowest_foot_joints;
-    a clip that never stands still: of all its steps): the body goes down until most stance feet reach the floor, and the legs bend to keep the
-    others and every swinging foot where they were."""
+    quantile of the heights of the clip's stance steps lower than GROUNDED_HEIGHT_M[1]
+    (metrics.lowest_foot_joints; a clip that never stands still: of all its steps): the body goes down until most
+    stance feet reach the floor, and the legs bend to keep the others and every swinging foot where they were."""
     batch, length = positions.shape[:2]
     count = torch.tensor(frames if frames is not None else [length] * batch, device=positions.device)
     real = torch.arange(length - 1, device=positions.device) < (count - 1)[:, None]  # (B, T−1) real steps
